@@ -1,0 +1,33 @@
+# Two entry points for a fresh machine: `make train` (main job) and `make test` (whole suite).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: setup train test lint reproduce bench clean
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -c constraints.txt -e ".[test,slurm]"
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+train: $(STAMP)
+	$(PY) scripts/train.py $(ARGS)
+
+test: $(STAMP)
+	$(PY) -m pytest tests $(ARGS)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+reproduce: $(STAMP)
+	$(PY) scripts/reproduce_lectures.py $(ARGS)
+
+bench: $(STAMP)
+	$(PY) scripts/bench_planning.py
+
+clean:
+	rm -rf $(VENV)

@@ -1,0 +1,20 @@
+"""Approximators: feature maps, linear heads on them, and action discretization."""
+
+from rltorch.approximators.discretize import ActionGrid, action_grid
+from rltorch.approximators.features import (
+    FeatureMap,
+    FuzzyGrid,
+    IdentityFeatures,
+    MLPFeatures,
+    Normalized,
+    OneHot,
+    RBFGrid,
+    TileCoding,
+)
+from rltorch.approximators.heads import LinearHead, LinearPolicy, LinearQ, LinearV
+
+__all__ = [
+    "ActionGrid", "FeatureMap", "FuzzyGrid", "IdentityFeatures", "LinearHead", "LinearPolicy",
+    "LinearQ", "LinearV", "MLPFeatures", "Normalized", "OneHot", "RBFGrid", "TileCoding",
+    "action_grid",
+]

@@ -1,0 +1,331 @@
+"""Feature maps phi: X -> [0, inf)^N (deck 000 slide 38, deck 001 "linear function approximators").
+
+Every map is a batched ``nn.Module``: ``forward(x[..., d]) -> phi[..., N]``. ``groups`` partitions
+the features into sets that are never active together (the tilings of a CMAC, the single group of
+a one-hot code); the in-place sample-based DP sweeps group by group. Fixed maps have no
+parameters; :class:`MLPFeatures` is the learned trunk that makes a linear head a neural network.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from rltorch.errors import ConfigError, check_choice, check_last_dim, check_positive
+
+
+def _as_vector(values, name: str) -> torch.Tensor:
+    vector = torch.as_tensor(values, dtype=torch.get_default_dtype()).reshape(-1)
+    if vector.numel() == 0:
+        raise ConfigError(f"{name} must have at least one entry")
+    return vector
+
+
+def _grid_bounds(low, high) -> tuple[torch.Tensor, torch.Tensor]:
+    low, high = _as_vector(low, "low"), _as_vector(high, "high")
+    if low.shape != high.shape:
+        raise ConfigError(f"low and high must have the same length, got {low.numel()} and {high.numel()}")
+    if not (high > low).all():
+        raise ConfigError(f"high must exceed low in every dimension, got low={low.tolist()} high={high.tolist()}")
+    return low, high
+
+
+def _per_dim_counts(counts, dims: int, name: str, minimum: int) -> list[int]:
+    counts = [counts] * dims if isinstance(counts, int) else [int(c) for c in counts]
+    if len(counts) != dims or any(c < minimum for c in counts):
+        raise ConfigError(f"{name} must be an int >= {minimum} or {dims} such ints, got {counts}")
+    return counts
+
+
+class FeatureMap(nn.Module):
+    """Base class: ``num_features`` outputs, an input of ``in_dim`` values (0 for an index)."""
+
+    num_features: int
+    in_dim: int
+
+    @property
+    def groups(self) -> list[torch.Tensor]:
+        return [torch.tensor([i]) for i in range(self.num_features)]
+
+    @property
+    def normalized(self) -> bool:
+        """True when features are nonnegative and sum to 1 in every state (deck 001's phi_bar)."""
+        return False
+
+    def _check_input(self, x: torch.Tensor) -> torch.Tensor:
+        if self.in_dim:
+            check_last_dim(x, self.in_dim, "observation")
+        return x.to(torch.get_default_dtype())
+
+
+class OneHot(FeatureMap):
+    """phi_i(x) = [x = i]: the tabular representation as a linear one (deck 000 slide 29)."""
+
+    in_dim = 0
+
+    def __init__(self, num_states: int):
+        super().__init__()
+        if int(num_states) < 1:
+            raise ConfigError(f"num_states must be >= 1, got {num_states}")
+        self.num_features = int(num_states)
+
+    @property
+    def groups(self):
+        return [torch.arange(self.num_features)]
+
+    @property
+    def normalized(self):
+        return True
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dtype.is_floating_point:
+            if x.shape[-1:] == (1,):
+                x = x.squeeze(-1)
+            x = x.round().long()
+        if x.numel() and (int(x.min()) < 0 or int(x.max()) >= self.num_features):
+            raise ConfigError(
+                f"state index must be in 0..{self.num_features - 1}, got "
+                f"[{int(x.min())}, {int(x.max())}]"
+            )
+        return nn.functional.one_hot(x, self.num_features).to(torch.get_default_dtype())
+
+
+class IdentityFeatures(FeatureMap):
+    """phi(x) = x, optionally with a constant 1 appended (deck 001's divergence example: phi(s) = s)."""
+
+    def __init__(self, in_dim: int, bias: bool = False):
+        super().__init__()
+        self.in_dim = int(in_dim)
+        self.bias = bool(bias)
+        self.num_features = self.in_dim + int(self.bias)
+
+    def forward(self, x):
+        x = self._check_input(x)
+        if self.bias:
+            x = torch.cat([x, torch.ones_like(x[..., :1])], -1)
+        return x
+
+
+class FuzzyGrid(FeatureMap):
+    """Triangular fuzzy partition on a grid (deck 000 slide 38).
+
+    Per dimension d the membership of core c_k is the hat max(0, 1 - |x_d - c_k| / spacing_d);
+    phi_i(x) is the product over dimensions, so sum_i phi_i(x) = 1 and phi is already normalized.
+    Inputs outside [low, high] are clamped to the border cores.
+    """
+
+    def __init__(self, low, high, num_points: int | Sequence[int] = 5):
+        super().__init__()
+        low, high = _grid_bounds(low, high)
+        self.in_dim = low.numel()
+        counts = _per_dim_counts(num_points, self.in_dim, "num_points", 2)
+        self.register_buffer("low", low)
+        self.register_buffer("high", high)
+        self.register_buffer("spacing", (high - low) / (torch.tensor(counts) - 1))
+        self.counts = counts
+        self.num_features = math.prod(counts)
+
+    @property
+    def normalized(self):
+        return True
+
+    def forward(self, x):
+        x = self._check_input(x)
+        x = torch.minimum(torch.maximum(x, self.low), self.high)
+        membership = None
+        for d, count in enumerate(self.counts):
+            cores = self.low[d] + self.spacing[d] * torch.arange(count, dtype=x.dtype)
+            hats = (1 - (x[..., d : d + 1] - cores).abs() / self.spacing[d]).clamp_min(0)
+            membership = hats if membership is None else (membership.unsqueeze(-1) * hats.unsqueeze(-2)).flatten(-2)
+        return membership
+
+
+class RBFGrid(FeatureMap):
+    """Gaussian radial basis functions on a grid of centres (deck 000 slide 38, slide 45).
+
+    phi_i(x) = exp(-1/2 sum_d ((x_d - c_{i,d}) / width_d)^2); ``width`` defaults to the grid
+    spacing. Dimensions listed in ``periodic`` (angles) measure x_d - c_d wrapped to one period.
+    ``normalized=True`` returns phi / sum(phi).
+    """
+
+    def __init__(self, low, high, num_centers: int | Sequence[int] = 5, width=None,
+                 periodic: Sequence[int] = (), normalized: bool = False):
+        super().__init__()
+        low, high = _grid_bounds(low, high)
+        self.in_dim = low.numel()
+        counts = _per_dim_counts(num_centers, self.in_dim, "num_centers", 1)
+        axes = []
+        for d, count in enumerate(counts):
+            if d in periodic:
+                axes.append(low[d] + (high[d] - low[d]) * torch.arange(count) / count)
+            else:
+                axes.append(torch.linspace(float(low[d]), float(high[d]), count))
+        spacing = torch.stack([
+            (high[d] - low[d]) / (c if d in periodic else max(c - 1, 1)) for d, c in enumerate(counts)
+        ])
+        if width is None:
+            width_vec = spacing
+        else:
+            width_vec = _as_vector(width, "width").expand(self.in_dim).clone()
+            for w in width_vec.tolist():
+                check_positive(w, "width")
+        bad = [d for d in periodic if not 0 <= d < self.in_dim]
+        if bad:
+            raise ConfigError(f"periodic dimensions must be in 0..{self.in_dim - 1}, got {list(periodic)}")
+        centers = torch.cartesian_prod(*axes).reshape(-1, self.in_dim)
+        self.register_buffer("centers", centers)
+        self.register_buffer("width", width_vec)
+        self.register_buffer("period", torch.where(
+            torch.tensor([d in periodic for d in range(self.in_dim)]), high - low, torch.zeros_like(low)))
+        self._normalized = bool(normalized)
+        self.num_features = centers.shape[0]
+
+    @property
+    def normalized(self):
+        return self._normalized
+
+    def forward(self, x):
+        x = self._check_input(x)
+        diff = x.unsqueeze(-2) - self.centers
+        period = self.period.expand_as(diff)
+        wrapped = torch.remainder(diff + period / 2, period.clamp_min(1e-30)) - period / 2
+        diff = torch.where(period > 0, wrapped, diff)
+        phi = torch.exp(-0.5 * (diff / self.width).pow(2).sum(-1))
+        if self._normalized:
+            phi = phi / phi.sum(-1, keepdim=True).clamp_min(1e-30)
+        return phi
+
+
+class TileCoding(FeatureMap):
+    """CMAC / tile coding (deck 001, "Experimental results"): binary features, one per tile.
+
+    Each tiling covers some input dimensions with ``tiles`` equal intervals of [low, high] per
+    dimension, shifted by an offset; a state activates exactly one tile per tiling.
+    ``tilings`` is either an int T (T tilings over all dimensions, offset by t/T of a tile, the
+    classic CMAC) or a list of dimension lists (one unshifted tiling per list: deck 001's maze uses
+    ``[[0], [1]]``, one tiling on x and one on y). Each tiling is one feature group.
+    """
+
+    def __init__(self, low, high, tiles: int | Sequence[int] = 10,
+                 tilings: int | Sequence[Sequence[int]] = 1):
+        super().__init__()
+        low, high = _grid_bounds(low, high)
+        self.in_dim = low.numel()
+        counts = torch.tensor(_per_dim_counts(tiles, self.in_dim, "tiles", 1))
+        if isinstance(tilings, int):
+            if tilings < 1:
+                raise ConfigError(f"tilings must be >= 1, got {tilings}")
+            specs = [(list(range(self.in_dim)), t / tilings) for t in range(tilings)]
+        else:
+            specs = [(list(dims), 0.0) for dims in tilings]
+            for dims, _ in specs:
+                if not dims or any(not 0 <= d < self.in_dim for d in dims) or len(set(dims)) != len(dims):
+                    raise ConfigError(
+                        f"each tiling must list distinct dimensions in 0..{self.in_dim - 1}, got {list(tilings)}"
+                    )
+        self.register_buffer("low", low)
+        self.register_buffer("width", (high - low) / counts)
+        self.tilings = []
+        start = 0
+        for dims, offset in specs:
+            sizes = [int(counts[d]) + (1 if offset > 0 else 0) for d in dims]
+            strides = [math.prod(sizes[i + 1:]) for i in range(len(sizes))]
+            self.tilings.append((dims, offset, sizes, strides, start))
+            start += math.prod(sizes)
+        self.num_features = start
+
+    @property
+    def groups(self):
+        return [torch.arange(s, s + math.prod(sizes)) for _, _, sizes, _, s in self.tilings]
+
+    def active_indices(self, x: torch.Tensor) -> torch.Tensor:
+        """Index of the active tile in each tiling: [..., num_tilings]."""
+        x = self._check_input(x)
+        scaled = (x - self.low) / self.width
+        indices = []
+        for dims, offset, sizes, strides, start in self.tilings:
+            flat = torch.full(x.shape[:-1], start, dtype=torch.long)
+            for d, size, stride in zip(dims, sizes, strides):
+                cell = torch.floor(scaled[..., d] + offset).long().clamp(0, size - 1)
+                flat = flat + cell * stride
+            indices.append(flat)
+        return torch.stack(indices, -1)
+
+    def forward(self, x):
+        active = self.active_indices(x)
+        phi = torch.zeros(active.shape[:-1] + (self.num_features,))
+        return phi.scatter_(-1, active, 1.0)
+
+
+class Normalized(FeatureMap):
+    """phi_bar_i(x) = phi_i(x) / sum_j phi_j(x) (deck 001, "Averaging RL with linear FAs")."""
+
+    def __init__(self, base: FeatureMap):
+        super().__init__()
+        self.base = base
+        self.in_dim = base.in_dim
+        self.num_features = base.num_features
+
+    @property
+    def groups(self):
+        return self.base.groups
+
+    @property
+    def normalized(self):
+        return True
+
+    def forward(self, x):
+        phi = self.base(x)
+        return phi / phi.sum(-1, keepdim=True).clamp_min(1e-30)
+
+
+ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "softplus": nn.Softplus}
+OUTPUTS = ("relu", "tanh", "elu", "softplus", "softmax", "normalized_relu")
+
+
+class MLPFeatures(FeatureMap):
+    """A learned trunk x -> phi(x; w): the hidden layers of a feed-forward network.
+
+    ``output`` is the last hidden layer's nonlinearity. ``softmax`` and ``normalized_relu``
+    (relu(z) / sum relu(z)) give nonnegative weights that sum to 1, the trunk of the averaging
+    network (README, "Averaging RL for feed-forward networks"); the others are ordinary trunks.
+    ``temperature`` divides the logits of the softmax.
+    """
+
+    def __init__(self, in_dim: int, hidden: Sequence[int] = (64, 64), activation: str = "relu",
+                 output: str | None = None, temperature: float = 1.0):
+        super().__init__()
+        check_choice(activation, "activation", ACTIVATIONS)
+        output = activation if output is None else output
+        check_choice(output, "output", OUTPUTS)
+        hidden = [int(h) for h in hidden]
+        if not hidden or any(h < 1 for h in hidden):
+            raise ConfigError(f"hidden must list positive layer sizes, got {hidden}")
+        self.in_dim = int(in_dim)
+        layers: list[nn.Module] = []
+        sizes = [self.in_dim, *hidden]
+        for i, (a, b) in enumerate(itertools.pairwise(sizes)):
+            layers.append(nn.Linear(a, b))
+            if i < len(hidden) - 1:
+                layers.append(ACTIVATIONS[activation]())
+        self.net = nn.Sequential(*layers)
+        self.output = output
+        self.temperature = check_positive(temperature, "temperature")
+        self.num_features = hidden[-1]
+
+    @property
+    def normalized(self):
+        return self.output in ("softmax", "normalized_relu")
+
+    def forward(self, x):
+        z = self.net(self._check_input(x))
+        if self.output == "softmax":
+            return torch.softmax(z / self.temperature, -1)
+        if self.output == "normalized_relu":
+            z = torch.relu(z) + 1e-6
+            return z / z.sum(-1, keepdim=True)
+        return ACTIVATIONS[self.output]()(z)

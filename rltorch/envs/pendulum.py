@@ -1,0 +1,382 @@
+"""Batched pure-torch pendulums: Gymnasium's Pendulum-v1 and the deck-000 DC-motor pendulum.
+
+Both envs are stateless in TorchRL's sense: the physical state ``"state"`` = [theta, thetadot]
+and the step counter ``"step_count"`` travel in the tensordict (they sit in the state spec and
+in the observation spec), so ``_step`` is a pure function of its input and N copies step in
+one tensor op. ``env.dynamics(state, action)`` is the bare physics, usable as an exact model.
+
+Keys: ``"observation"``, ``"state"``, ``"step_count"`` [*B, 1] int64, ``"action"`` [*B, 1],
+``"reward"`` [*B, 1], ``"done"`` / ``"terminated"`` / ``"truncated"`` [*B, 1] bool.
+``terminated`` is always False; ``truncated`` (= ``done``) is set once ``step_count`` reaches
+``max_steps``.
+
+Resets honour the ``"_reset"`` mask. ``env.reset(td, set_state=True)`` starts the (masked)
+copies from ``td["state"]`` instead of sampling. torchrl 0.14 also honours a carried state when
+``set_state`` is left unspecified (with a FutureWarning), so a partial reset of a tensordict that
+still holds the current states must pass ``set_state=False`` (``maybe_reset``, rollouts and
+collectors already do).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from rltorch.errors import ConfigError, check_positive
+
+__all__ = ["DCMotorPendulumEnv", "StateBounds", "TorchPendulumEnv", "angle_normalize"]
+
+_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+class StateBounds(NamedTuple):
+    """Box of the physical state (theta, thetadot): ``low, high = Env.state_bounds``."""
+
+    low: torch.Tensor
+    high: torch.Tensor
+
+
+def angle_normalize(theta: torch.Tensor) -> torch.Tensor:
+    """Wrap an angle to [-pi, pi): ((theta + pi) mod 2 pi) - pi, as Gymnasium does."""
+    return torch.remainder(theta + math.pi, 2 * math.pi) - math.pi
+
+
+def _as_batch_size(batch_size) -> torch.Size:
+    if isinstance(batch_size, bool):
+        raise ConfigError(f"batch_size must be an int or a shape of ints >= 1, got {batch_size!r}")
+    if isinstance(batch_size, int):
+        batch_size = (batch_size,)
+    try:
+        dims = tuple(int(d) for d in batch_size)
+    except TypeError:
+        raise ConfigError(
+            f"batch_size must be an int or a shape of ints >= 1, got {batch_size!r}"
+        ) from None
+    if any(d < 1 for d in dims):
+        raise ConfigError(f"batch_size must be an int or a shape of ints >= 1, got {batch_size!r}")
+    return torch.Size(dims)
+
+
+def _as_dtype(dtype) -> torch.dtype:
+    if isinstance(dtype, str):
+        dtype = _DTYPES.get(dtype.removeprefix("torch."), dtype)
+    if dtype not in _DTYPES.values():
+        raise ConfigError(f"dtype={dtype!r} is not one of {sorted(_DTYPES)}")
+    return dtype
+
+
+def _as_max_steps(max_steps) -> int:
+    if isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps < 1:
+        raise ConfigError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    return int(max_steps)
+
+
+class _BatchedPendulum(EnvBase):
+    """Specs, partial resets, seeding and truncation shared by both pendulums."""
+
+    _supports_set_state = True
+    state_bounds: StateBounds
+    max_action: float
+    obs_dim: int
+
+    def __init__(self, batch_size, *, max_steps, dtype, device, seed):
+        super().__init__(device=device, batch_size=_as_batch_size(batch_size))
+        self.max_steps = _as_max_steps(max_steps)
+        self.dtype = _as_dtype(dtype)
+        self._make_specs()
+        self.rng = torch.Generator(device=self.device)
+        self.set_seed(seed)
+
+    def _state_box(self):
+        low, high = self.state_bounds
+        return low.to(self.dtype), high.to(self.dtype)
+
+    def _observation_box(self):
+        raise NotImplementedError
+
+    def _make_specs(self) -> None:
+        shape = self.batch_size
+        state_low, state_high = self._state_box()
+        obs_low, obs_high = self._observation_box()
+
+        def state_entries():
+            return {
+                "state": Bounded(
+                    state_low.expand(*shape, 2),
+                    state_high.expand(*shape, 2),
+                    shape=(*shape, 2),
+                    dtype=self.dtype,
+                    device=self.device,
+                ),
+                "step_count": Unbounded(shape=(*shape, 1), dtype=torch.int64, device=self.device),
+            }
+
+        self.observation_spec = Composite(
+            observation=Bounded(
+                obs_low.expand(*shape, self.obs_dim),
+                obs_high.expand(*shape, self.obs_dim),
+                shape=(*shape, self.obs_dim),
+                dtype=self.dtype,
+                device=self.device,
+            ),
+            **state_entries(),
+            shape=shape,
+        )
+        self.state_spec = Composite(**state_entries(), shape=shape)
+        self.action_spec = Bounded(
+            -self.max_action,
+            self.max_action,
+            shape=(*shape, 1),
+            dtype=self.dtype,
+            device=self.device,
+        )
+        self.reward_spec = Unbounded(shape=(*shape, 1), dtype=self.dtype, device=self.device)
+        self.done_spec = Composite(
+            {
+                key: Categorical(2, shape=(*shape, 1), dtype=torch.bool, device=self.device)
+                for key in ("done", "terminated", "truncated")
+            },
+            shape=shape,
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        """Seeds the env's generator; ``None`` draws a seed from torch's global generator."""
+        if seed is None:
+            seed = int(torch.empty((), dtype=torch.int64).random_())
+        self.rng.manual_seed(int(seed))
+
+    def _uniform(self, high: torch.Tensor) -> torch.Tensor:
+        """Samples U[-high, high) per copy with the env's generator."""
+        sample = torch.rand(
+            (*self.batch_size, high.numel()),
+            generator=self.rng,
+            device=self.device,
+            dtype=self.dtype,
+        )
+        return (2.0 * sample - 1.0) * high.to(device=self.device, dtype=self.dtype)
+
+    def _initial_state(self) -> torch.Tensor:
+        raise NotImplementedError
+
+    @staticmethod
+    def observation_from_state(state: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def dynamics(self, state: torch.Tensor, action: torch.Tensor):
+        raise NotImplementedError
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        shape = self.batch_size
+        mask = old_state = old_count = None
+        if tensordict is not None:
+            mask = tensordict.get("_reset", None)
+            old_state = tensordict.get("state", None)
+            old_count = tensordict.get("step_count", None)
+        if old_state is not None and kwargs.get("set_state") is not False:
+            if old_state.shape != (*shape, 2):
+                raise ConfigError(
+                    f"state must have shape {(*shape, 2)}, got {tuple(old_state.shape)}"
+                )
+            state = old_state.to(device=self.device, dtype=self.dtype)
+            state = torch.stack([angle_normalize(state[..., 0]), state[..., 1]], -1)
+        else:
+            state = self._initial_state()
+            if mask is not None and old_state is not None:
+                state = torch.where(mask.reshape(*shape, 1), state, old_state)
+        count = torch.zeros((*shape, 1), dtype=torch.int64, device=self.device)
+        if mask is not None and old_count is not None:
+            count = torch.where(mask.reshape(*shape, 1), count, old_count)
+        done = torch.zeros((*shape, 1), dtype=torch.bool, device=self.device)
+        return TensorDict(
+            {
+                "observation": self.observation_from_state(state),
+                "state": state,
+                "step_count": count,
+                "done": done,
+                "terminated": done.clone(),
+                "truncated": done.clone(),
+            },
+            batch_size=shape,
+            device=self.device,
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        state, reward = self.dynamics(tensordict.get("state"), tensordict.get("action"))
+        count = tensordict.get("step_count") + 1
+        truncated = count >= self.max_steps
+        return TensorDict(
+            {
+                "observation": self.observation_from_state(state),
+                "state": state,
+                "step_count": count,
+                "reward": reward,
+                "done": truncated.clone(),
+                "terminated": torch.zeros_like(truncated),
+                "truncated": truncated,
+            },
+            batch_size=tensordict.batch_size,
+            device=self.device,
+        )
+
+
+class TorchPendulumEnv(_BatchedPendulum):
+    """Gymnasium's Pendulum-v1, batched in torch.
+
+    u = clip(a, -2, 2); r = -(angle_normalize(th)^2 + 0.1 thdot^2 + 0.001 u^2);
+    thdot' = clip(thdot + (3 g / (2 l) sin th + 3 / (m l^2) u) dt, -8, 8); th' = th + thdot' dt,
+    with m = l = 1, dt = 0.05. Starts th ~ U[-pi, pi), thdot ~ U[-1, 1); truncates at max_steps.
+    Observation [cos th, sin th, thdot]. The stored th is wrapped to [-pi, pi) (Gymnasium keeps it
+    unwrapped; observations and rewards are 2 pi-periodic in th, so nothing else changes).
+    ``dtype=torch.float64`` matches Gymnasium's float64 physics to round-off.
+    """
+
+    max_action = 2.0
+    max_speed = 8.0
+    dt = 0.05
+    m = 1.0
+    l = 1.0
+    obs_dim = 3
+    state_bounds = StateBounds(torch.tensor([-math.pi, -8.0]), torch.tensor([math.pi, 8.0]))
+    reset_high = torch.tensor([math.pi, 1.0])
+
+    def __init__(
+        self,
+        batch_size=(),
+        *,
+        max_steps: int = 200,
+        g: float = 10.0,
+        dtype=torch.float32,
+        device="cpu",
+        seed: int | None = None,
+    ):
+        self.g = float(g)
+        if not math.isfinite(self.g):
+            raise ConfigError(f"g must be a finite number, got {g!r}")
+        super().__init__(batch_size, max_steps=max_steps, dtype=dtype, device=device, seed=seed)
+
+    def _observation_box(self):
+        high = torch.tensor([1.0, 1.0, self.max_speed], dtype=self.dtype)
+        return -high, high
+
+    def _initial_state(self) -> torch.Tensor:
+        return self._uniform(self.reset_high)
+
+    @staticmethod
+    def observation_from_state(state: torch.Tensor) -> torch.Tensor:
+        """[..., 2] (theta, thetadot) -> [..., 3] (cos theta, sin theta, thetadot)."""
+        theta, thetadot = state[..., 0], state[..., 1]
+        return torch.stack([theta.cos(), theta.sin(), thetadot], dim=-1)
+
+    def dynamics(self, state: torch.Tensor, action: torch.Tensor):
+        """One Pendulum-v1 step for any batch: ([..., 2], [..., 1]) -> (state', reward [..., 1])."""
+        th, thdot = state[..., 0], state[..., 1]
+        u = action[..., 0].clamp(-self.max_action, self.max_action)
+        costs = angle_normalize(th) ** 2 + 0.1 * thdot**2 + 0.001 * u**2
+        gain = 3 * self.g / (2 * self.l)
+        inv_inertia = 3.0 / (self.m * self.l**2)
+        new_thdot = thdot + (gain * th.sin() + inv_inertia * u) * self.dt
+        new_thdot = new_thdot.clamp(-self.max_speed, self.max_speed)
+        new_th = angle_normalize(th + new_thdot * self.dt)
+        return torch.stack([new_th, new_thdot], dim=-1), (-costs).unsqueeze(-1)
+
+
+class DCMotorPendulumEnv(_BatchedPendulum):
+    """The DC-motor inverted pendulum of Busoniu's deck 000 (swing-up).
+
+    J thetaddot = m g l sin(theta) - (b + K^2 / R) thetadot + (K / R) u, |u| <= 3 V, theta = 0
+    upright. Each Ts = 0.005 s step holds u and integrates ``substeps`` RK4 steps of Ts /
+    substeps (default one), then wraps theta to [-pi, pi) and clips thetadot to [-15 pi, 15 pi].
+    Reward of the state before the step and the applied (clipped) action:
+    r = -(5 theta^2 + 0.1 thetadot^2) - u^2; discount 0.98. Starts hanging down (-pi, 0), or with
+    ``random_start`` at theta ~ U[-pi, pi), thetadot ~ U[-2 pi, 2 pi). Observation = state.
+    """
+
+    m = 0.055
+    l = 0.042
+    J = 1.91e-4
+    b = 3e-6
+    K = 0.0536
+    R = 9.5
+    g = 9.81
+    discount = 0.98
+    max_speed = 15 * math.pi
+    obs_dim = 2
+    state_bounds = StateBounds(
+        torch.tensor([-math.pi, -15 * math.pi]), torch.tensor([math.pi, 15 * math.pi])
+    )
+    random_start_high = torch.tensor([math.pi, 2 * math.pi])
+    reward_weights = (5.0, 0.1, 1.0)
+
+    def __init__(
+        self,
+        batch_size=(),
+        *,
+        max_steps: int = 600,
+        max_voltage: float = 3.0,
+        dt: float = 0.005,
+        substeps: int = 1,
+        random_start: bool = False,
+        dtype=torch.float32,
+        device="cpu",
+        seed: int | None = None,
+    ):
+        self.max_action = check_positive(max_voltage, "max_voltage")
+        self.dt = check_positive(dt, "dt")
+        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
+            raise ConfigError(f"substeps must be an integer >= 1, got {substeps!r}")
+        self.substeps = int(substeps)
+        if not isinstance(random_start, bool):
+            raise ConfigError(f"random_start must be True or False, got {random_start!r}")
+        self.random_start = random_start
+        super().__init__(batch_size, max_steps=max_steps, dtype=dtype, device=device, seed=seed)
+
+    def _observation_box(self):
+        return self._state_box()
+
+    def _initial_state(self) -> torch.Tensor:
+        if self.random_start:
+            state = self._uniform(self.random_start_high)
+            return torch.stack([angle_normalize(state[..., 0]), state[..., 1]], -1)
+        state = torch.zeros((*self.batch_size, 2), dtype=self.dtype, device=self.device)
+        state[..., 0] = -math.pi
+        return state
+
+    @staticmethod
+    def observation_from_state(state: torch.Tensor) -> torch.Tensor:
+        """[..., 2] (theta, thetadot) -> [..., 2] (theta wrapped to [-pi, pi), thetadot)."""
+        return torch.stack([angle_normalize(state[..., 0]), state[..., 1]], dim=-1)
+
+    def acceleration(self, theta: torch.Tensor, thetadot: torch.Tensor, u: torch.Tensor):
+        """thetaddot = (m g l sin(theta) - (b + K^2 / R) thetadot + (K / R) u) / J."""
+        gravity = self.m * self.g * self.l / self.J
+        damping = (self.b + self.K**2 / self.R) / self.J
+        gain = self.K / (self.R * self.J)
+        return gravity * theta.sin() - damping * thetadot + gain * u
+
+    def dynamics(self, state: torch.Tensor, action: torch.Tensor):
+        """One Ts step for any batch: ([..., 2], [..., 1]) -> (state', reward [..., 1])."""
+        theta, thetadot = state[..., 0], state[..., 1]
+        u = action[..., 0].clamp(-self.max_action, self.max_action)
+        q_theta, q_speed, r_u = self.reward_weights
+        reward = -(q_theta * angle_normalize(theta) ** 2 + q_speed * thetadot**2) - r_u * u**2
+        h = self.dt / self.substeps
+        th, w = theta, thetadot
+        for _ in range(self.substeps):
+            a1 = self.acceleration(th, w, u)
+            w1 = w + 0.5 * h * a1
+            a2 = self.acceleration(th + 0.5 * h * w, w1, u)
+            w2 = w + 0.5 * h * a2
+            a3 = self.acceleration(th + 0.5 * h * w1, w2, u)
+            w3 = w + h * a3
+            a4 = self.acceleration(th + h * w2, w3, u)
+            th = th + h / 6 * (w + 2 * w1 + 2 * w2 + w3)
+            w = w + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        next_state = torch.stack(
+            [angle_normalize(th), w.clamp(-self.max_speed, self.max_speed)], dim=-1
+        )
+        return next_state, reward.unsqueeze(-1)

@@ -1,0 +1,58 @@
+"""One clear error per bad input: each check names the argument and what is allowed."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import torch
+
+
+class ConfigError(ValueError):
+    """A bad argument or config value; the message names the field and the allowed values."""
+
+
+def check_discount(gamma, name: str = "gamma") -> float:
+    """A discount factor must lie in [0, 1]."""
+    value = float(gamma)
+    if not 0.0 <= value <= 1.0:
+        raise ConfigError(f"{name} must be in [0, 1], got {gamma!r}")
+    return value
+
+
+def check_positive(value, name: str) -> float:
+    """A learning rate, a width, a step size: strictly positive."""
+    number = float(value)
+    if not number > 0.0:
+        raise ConfigError(f"{name} must be > 0, got {value!r}")
+    return number
+
+
+def check_probability(value, name: str) -> float:
+    number = float(value)
+    if not 0.0 <= number <= 1.0:
+        raise ConfigError(f"{name} must be in [0, 1], got {value!r}")
+    return number
+
+
+def check_choice(value, name: str, allowed: Iterable[str]) -> str:
+    allowed = list(allowed)
+    if value not in allowed:
+        raise ConfigError(f"{name}={value!r} is not one of {allowed}")
+    return value
+
+
+def check_last_dim(tensor: torch.Tensor, size: int, name: str) -> None:
+    if tensor.shape[-1:] != (size,):
+        raise ConfigError(
+            f"{name} must have last dimension {size}, got shape {tuple(tensor.shape)}"
+        )
+
+
+def check_action_index(action: torch.Tensor, num_actions: int, name: str = "action") -> None:
+    if action.dtype.is_floating_point or action.dtype == torch.bool:
+        raise ConfigError(f"{name} must be an integer index tensor, got dtype {action.dtype}")
+    if action.numel() and (int(action.min()) < 0 or int(action.max()) >= num_actions):
+        raise ConfigError(
+            f"{name} must be in 0..{num_actions - 1}, got values in "
+            f"[{int(action.min())}, {int(action.max())}]"
+        )
