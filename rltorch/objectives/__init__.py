@@ -1,0 +1,6 @@
+"""Objectives: the standard and averaging update rules, as functions and as TorchRL LossModules."""
+
+from rltorch.objectives.approx_q import ApproxQLoss
+from rltorch.objectives.functional import averaging_loss, bootstrap_value, standard_loss, td_target
+
+__all__ = ["ApproxQLoss", "averaging_loss", "bootstrap_value", "standard_loss", "td_target"]
