@@ -14,11 +14,29 @@ from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
 from rltorch.errors import ConfigError
 
 
-def _gym_pendulum(batch_size=(), seed=None, **kwargs) -> EnvBase:
-    from torchrl.envs import GymEnv
+def _gym_pendulum(batch_size=(), seed=None, vectorization: str = "async", **kwargs) -> EnvBase:
+    """Gymnasium's Pendulum-v1 through TorchRL; ``batch_size=N`` gives N copies.
 
+    ``vectorization="async"`` (TorchRL's ``num_envs``: one process per copy) or ``"sync"`` (a
+    ``SyncVectorEnv`` in this process, far cheaper for a cheap env on few cores).
+    """
+    from torchrl.envs import GymEnv, GymWrapper
+
+    if vectorization not in ("async", "sync"):
+        raise ConfigError(f"vectorization={vectorization!r} is not one of ['async', 'sync']")
     num_envs = int(batch_size[0] if isinstance(batch_size, tuple | list) and batch_size else batch_size or 0)
-    env = GymEnv("Pendulum-v1", num_envs=num_envs, **kwargs) if num_envs else GymEnv("Pendulum-v1", **kwargs)
+    if num_envs and vectorization == "sync":
+        import gymnasium as gym
+
+        vector_env = gym.vector.SyncVectorEnv(
+            [lambda: gym.make("Pendulum-v1", **kwargs)] * num_envs,
+            autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+        )
+        env = GymWrapper(vector_env)
+    elif num_envs:
+        env = GymEnv("Pendulum-v1", num_envs=num_envs, **kwargs)
+    else:
+        env = GymEnv("Pendulum-v1", **kwargs)
     if seed is not None:
         env.set_seed(int(seed))
     return env

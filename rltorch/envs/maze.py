@@ -4,7 +4,7 @@ Every step costs -1; moving into the border or a wall leaves the robot in place;
 terminal (absorbing, value 0); every other free cell can be a start. States are the free cells,
 numbered row by row; ``cells[s] = (x, y)``, the observation a CMAC reads. Layouts:
 
-- ``empty``: no walls, goal in the centre (25, 25);
+- ``empty``: no walls, goal in the top-right corner (50, 50);
 - ``wall``: a vertical wall at x = 25 from y = 0 up to y = 40 (a gap of 10 cells at the top,
   y = 41..50), goal at (37, 25) on the right side of the wall.
 
@@ -37,7 +37,7 @@ def layout_grid(layout: str | Sequence[str] = "empty", size: int = 51) -> tuple[
         free = torch.ones(size, size, dtype=torch.bool)
         mid = size // 2
         if layout == "empty":
-            return free, (mid, mid)
+            return free, (size - 1, size - 1)
         free[mid, : size - size // 5] = False
         return free, (mid + (size - mid) // 2, mid)
     rows = list(layout)

@@ -27,6 +27,9 @@ from rltorch.mdp import FiniteMDP
 from rltorch.objectives.approx_q import ApproxQLoss
 from rltorch.objectives.functional import UPDATES, averaging_loss, standard_loss
 
+AGENT_SEED_OFFSET = 7_919_011
+"""The agent's generator must not replay the env's stream: equal seeds correlate exploration with starts."""
+
 
 @dataclass
 class OnlineResult:
@@ -64,8 +67,8 @@ def learn_online(env: FiniteMDPEnv, features: FeatureMap, *, gamma: float, alpha
     loss = ApproxQLoss(value_network, gamma=gamma, update=update, target=target, delay_value=False,
                        reduction="sum")
     optimizer = torch.optim.SGD(loss.parameters(), lr=alpha)
-    generator = torch.Generator().manual_seed(seed)
     env.set_seed(seed)
+    generator = torch.Generator().manual_seed(seed + AGENT_SEED_OFFSET)
 
     def act(td, step):
         with torch.no_grad():

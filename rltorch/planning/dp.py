@@ -86,6 +86,18 @@ class _Monitor:
         mask = moving.reshape(moving.shape + (1,) * len(reduce_dims))
         return torch.where(mask, new, old)
 
+    def step_members(self, members, old, new, iteration):
+        """The same for parameters [N, A, b] of the active ``members`` only."""
+        finite = torch.isfinite(new).all(0).all(0) & (new.abs().amax((0, 1)) <= self.bound)
+        change = (new - old).abs().nan_to_num(float("inf")).amax((0, 1))
+        blew_up = members[~finite]
+        self.diverged[blew_up] = True
+        self.diverged_at[blew_up] = iteration
+        moving = members[finite]
+        self.iterations[moving] = iteration
+        self.converged[members[finite & (change <= self.tol)]] = True
+        return torch.where(finite, new, old)
+
 
 def q_iteration(mdp: FiniteMDP, gamma, *, tol: float = 1e-10, max_iterations: int = 100_000,
                 q0: torch.Tensor | None = None, bound: float = 1e12) -> PlanningResult:
@@ -110,28 +122,46 @@ def q_iteration(mdp: FiniteMDP, gamma, *, tol: float = 1e-10, max_iterations: in
 value_iteration = q_iteration
 
 
-class _LinearFeatures:
-    """Phi [S, N] held densely or as CSR, with matmuls that take parameters as [N, columns]."""
+class _SampleModel:
+    """The pieces of the model and of Phi that one sample-based sweep touches, precomputed.
 
-    def __init__(self, phi: torch.Tensor, rows: torch.Tensor):
-        self.dense = phi
-        sample = phi[rows]
-        self.sparse = (sample != 0).float().mean() < 0.25
-        self.all = phi.to_sparse_csr() if self.sparse else phi
-        self.sample_t = sample.t().contiguous()
-        if self.sparse:
-            self.sample_t = self.sample_t.to_sparse_csr()
-        self.sample = sample
-        self.column_sum = sample.sum(0)
-        self.column_sq = sample.pow(2).sum(0)
+    Parameters travel in the layout [N, A, b] (b = active batch members) so that Phi @ theta is
+    one (sparse when Phi is) matmul over all actions and members.
+    """
 
-    def q_all(self, theta_flat):
-        return self.all @ theta_flat
+    def __init__(self, mdp: FiniteMDP, phi: torch.Tensor, sample_states: torch.Tensor, groups):
+        sample = phi[sample_states]
+        sparse = bool((sample != 0).float().mean() < 0.25)
+        self.phi_all = phi.to_sparse_csr() if sparse else phi
+        self.sample_states = sample_states
+        self.next_state = mdp.next_state[sample_states]
+        self.prob = mdp.prob[sample_states].unsqueeze(-1)
+        self.reward = (mdp.prob[sample_states] * mdp.reward[sample_states]).sum(-1, keepdim=True)
+        self.live_prob = self.prob * (~mdp.terminal[self.next_state]).unsqueeze(-1).to(phi.dtype)
+        self.groups = [torch.as_tensor(g, dtype=torch.long) for g in groups]
+        self.project = []
+        for group in self.groups:
+            block = sample[:, group].t().contiguous()
+            self.project.append(block.to_sparse_csr() if sparse else block)
+        self.mass_sum = [sample[:, g].sum(0).reshape(-1, 1, 1) for g in self.groups]
+        self.mass_sq = [sample[:, g].pow(2).sum(0).reshape(-1, 1, 1) for g in self.groups]
 
-    def project(self, residual_flat, columns=None):
-        if columns is None:
-            return self.sample_t @ residual_flat
-        return self.sample[:, columns].t() @ residual_flat
+    def q_all(self, theta):
+        n, a, b = theta.shape
+        return (self.phi_all @ theta.reshape(n, a * b)).reshape(-1, a, b)
+
+    def targets_and_q(self, theta, gamma):
+        """y(s, a) over S_0 and Q(s, a) there, both [n, A, b]."""
+        q_all = self.q_all(theta)
+        values = q_all.max(1).values
+        successor = values[self.next_state]
+        y = self.reward + gamma * (self.live_prob * successor).sum(2)
+        return y, q_all[self.sample_states]
+
+    def projected(self, group_index, residual):
+        n, a, b = residual.shape
+        out = self.project[group_index] @ residual.reshape(n, a * b)
+        return out.reshape(-1, a, b)
 
 
 def sample_based_q_iteration(
@@ -167,8 +197,9 @@ def sample_based_q_iteration(
     maze results for standard DP are reproduced by the in-place sweep: a synchronous standard
     sweep over two overlapping tilings overshoots (every state's two features both jump to fit
     the same residual) and oscillates. ``theta0`` is [..., N, A]; ``gamma`` broadcasts against
-    its batch shape. ``callback(theta)`` -> metric [batch] is recorded every ``record_every``
-    iterations (and at the end).
+    its batch shape. Members that converged or diverged drop out of the computation.
+    ``callback(theta)`` -> metric [batch] is recorded every ``record_every`` iterations and at
+    the end.
     """
     check_choice(update, "update", ("averaging", "standard"))
     check_choice(sweep, "sweep", SWEEPS)
@@ -189,61 +220,54 @@ def sample_based_q_iteration(
     batch_shape = torch.broadcast_shapes(gamma.shape, () if theta0 is None else theta0.shape[:-2])
     if sample_states is None:
         sample_states = torch.nonzero(mdp.nonterminal).squeeze(-1)
-    groups = [torch.arange(num_features)] if sweep == "synchronous" else (
-        [torch.tensor([i]) for i in range(num_features)] if groups is None else [torch.as_tensor(g) for g in groups])
-    phi = _LinearFeatures(features.to(torch.get_default_dtype()), sample_states)
+    if sweep == "synchronous":
+        groups = [torch.arange(num_features)]
+    elif groups is None:
+        groups = [torch.tensor([i]) for i in range(num_features)]
+    features = features.to(torch.get_default_dtype())
+    model = _SampleModel(mdp, features, sample_states, groups)
     batch = int(torch.Size(batch_shape).numel())
     gamma_flat = gamma.expand(batch_shape).reshape(batch)
     theta = torch.zeros(batch_shape + (num_features, num_actions)) if theta0 is None \
-        else theta0.expand(batch_shape + (num_features, num_actions)).clone()
-    theta = theta.reshape(batch, num_features, num_actions).permute(1, 2, 0).reshape(num_features, -1)
+        else theta0.expand(batch_shape + (num_features, num_actions))
+    theta = theta.reshape(batch, num_features, num_actions).permute(1, 2, 0).contiguous()
 
-    def targets_and_q(theta_flat):
-        q_all = phi.q_all(theta_flat).reshape(mdp.num_states, num_actions, batch)
-        y = mdp.backup(q_all.max(1).values.t(), gamma_flat)
-        y = y[:, sample_states].permute(1, 2, 0).reshape(len(sample_states), -1)
-        return y, q_all[sample_states].reshape(len(sample_states), -1)
-
-    def unflatten(theta_flat):
-        return theta_flat.reshape(num_features, num_actions, batch).permute(2, 0, 1).reshape(
-            batch_shape + (num_features, num_actions))
+    def by_member(theta_nab):
+        return theta_nab.permute(2, 0, 1).reshape(batch_shape + (num_features, num_actions))
 
     monitor = _Monitor(torch.Size([batch]), tol, bound)
     history, history_iterations = [], []
+    iteration = 0
     for iteration in range(1, int(max_iterations) + 1):
-        new = theta.clone()
-        for group in groups:
-            y, q = targets_and_q(new if sweep == "in_place" else theta)
+        members = torch.nonzero(monitor.active).squeeze(-1)
+        current = theta[:, :, members]
+        discount = gamma_flat[members]
+        new = current.clone()
+        for index, group in enumerate(model.groups):
+            y, q = model.targets_and_q(new if sweep == "in_place" else current, discount)
             if update == "averaging":
-                mass = phi.column_sum[group].unsqueeze(-1)
-                proposal = phi.project(y, group if len(groups) > 1 else None) / mass.clamp_min(1e-30)
+                mass = model.mass_sum[index]
+                proposal = model.projected(index, y) / mass.clamp_min(1e-30)
             else:
-                mass = phi.column_sq[group].unsqueeze(-1)
-                step = phi.project(y - q, group if len(groups) > 1 else None) / mass.clamp_min(1e-30)
-                proposal = (theta if sweep == "synchronous" else new)[group] + step
+                mass = model.mass_sq[index]
+                proposal = new[group] + model.projected(index, y - q) / mass.clamp_min(1e-30)
             new[group] = torch.where(mass > 0, proposal, new[group])
-        theta = monitor.step(_by_member(theta, num_actions), _by_member(new, num_actions),
-                             iteration, (-2, -1)).permute(1, 2, 0).reshape(num_features, -1)
+        theta[:, :, members] = monitor.step_members(members, current, new, iteration)
         if callback is not None and record_every and iteration % int(record_every) == 0:
-            history.append(callback(unflatten(theta)))
+            history.append(callback(by_member(theta)))
             history_iterations.append(iteration)
         if not monitor.active.any():
             break
     if callback is not None and (not history_iterations or history_iterations[-1] != iteration):
-        history.append(callback(unflatten(theta)))
+        history.append(callback(by_member(theta)))
         history_iterations.append(iteration)
-    theta_out = unflatten(theta)
-    q_out = features @ theta_out
+    theta_out = by_member(theta)
     return PlanningResult(
-        theta_out, q_out, monitor.iterations.reshape(batch_shape), monitor.converged.reshape(batch_shape),
-        monitor.diverged.reshape(batch_shape), monitor.diverged_at.reshape(batch_shape),
-        [h.reshape(batch_shape) for h in history], history_iterations,
+        theta_out, features @ theta_out, monitor.iterations.reshape(batch_shape),
+        monitor.converged.reshape(batch_shape), monitor.diverged.reshape(batch_shape),
+        monitor.diverged_at.reshape(batch_shape), [h.reshape(batch_shape) for h in history],
+        history_iterations,
     )
-
-
-def _by_member(theta_flat: torch.Tensor, num_actions: int) -> torch.Tensor:
-    """[N, A * B] (the matmul layout) -> [B, N, A]."""
-    return theta_flat.reshape(theta_flat.shape[0], num_actions, -1).permute(2, 0, 1)
 
 
 def greedy_steps_to_goal(mdp: FiniteMDP, q: torch.Tensor, max_steps: int = 1000,

@@ -1,0 +1,49 @@
+"""The training app: typed configs, builders, the loop, evaluation, checkpoints, logging.
+
+``train(cfg, run_dir)`` runs one experiment and returns its summary; ``compose_config`` builds a
+config from ``conf/`` with Hydra's compose API (for notebooks, tests and benchmarks).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from rltorch.training.config import Config, register_configs
+from rltorch.training.loop import load_run_config, train
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "conf"
+
+
+def _run_dir(resume, default):
+    return resume if resume else default
+
+
+def _hydra_subdir(resume):
+    return None if resume else ".hydra"
+
+
+def register_resolvers() -> None:
+    """``rltorch_run_dir`` (a resumed run keeps its directory) and ``rltorch_hydra_subdir``."""
+    if not OmegaConf.has_resolver("rltorch_run_dir"):
+        OmegaConf.register_new_resolver("rltorch_run_dir", _run_dir)
+    if not OmegaConf.has_resolver("rltorch_hydra_subdir"):
+        OmegaConf.register_new_resolver("rltorch_hydra_subdir", _hydra_subdir)
+
+
+def compose_config(overrides: Sequence[str] = (), *, return_hydra_config: bool = False, config_dir=None):
+    """The composed config of ``scripts/train.py`` with ``overrides`` (Hydra's compose API)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    register_configs()
+    register_resolvers()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(config_dir or CONFIG_DIR), version_base="1.3"):
+        return compose("config", overrides=list(overrides), return_hydra_config=return_hydra_config)
+
+
+__all__ = ["CONFIG_DIR", "Config", "compose_config", "load_run_config", "register_configs",
+           "register_resolvers", "train"]

@@ -1,0 +1,96 @@
+"""Figures: value and policy surfaces over a 2-D state, learning curves, pendulum frames.
+
+Matplotlib runs on the Agg backend (no display needed). The surfaces are the critic and actor
+surfaces of deck 000 slide 55: V(x) = max_u Q(x, u) and h(x) = argmax_u Q(x, u) over a grid of
+(angle, velocity).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+
+def state_grid(low, high, points: int | Sequence[int] = 61) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A grid over a 2-D box: (axis0 [P0], axis1 [P1], states [P1, P0, 2]) with axis0 varying along columns."""
+    low = torch.as_tensor(low, dtype=torch.float32).reshape(-1)
+    high = torch.as_tensor(high, dtype=torch.float32).reshape(-1)
+    if low.numel() != 2:
+        raise ValueError(f"state_grid needs a 2-D box, got {low.numel()} dimensions")
+    p0, p1 = (points, points) if isinstance(points, int) else points
+    axis0 = torch.linspace(float(low[0]), float(high[0]), int(p0))
+    axis1 = torch.linspace(float(low[1]), float(high[1]), int(p1))
+    grid1, grid0 = torch.meshgrid(axis1, axis0, indexing="ij")
+    return axis0, axis1, torch.stack([grid0, grid1], -1)
+
+
+def value_policy_figure(axis0, axis1, value, policy, *, names=("theta", "thetadot"),
+                        policy_label: str = "u", title: str | None = None):
+    """Two heat maps side by side: V(x) = max_u Q(x, u) (critic) and the greedy action h(x) (actor)."""
+    extent = [float(axis0[0]), float(axis0[-1]), float(axis1[0]), float(axis1[-1])]
+    fig, (ax_v, ax_h) = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
+    for ax, data, label, cmap in ((ax_v, value, "max_u Q(x, u)", "viridis"),
+                                  (ax_h, policy, f"greedy {policy_label}", "coolwarm")):
+        image = ax.imshow(np.asarray(data), origin="lower", aspect="auto", extent=extent, cmap=cmap)
+        ax.set_xlabel(names[0])
+        ax.set_ylabel(names[1])
+        ax.set_title(label)
+        fig.colorbar(image, ax=ax)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def learning_curve_figure(curves: dict[str, tuple[Sequence[float], Sequence[float]]], *,
+                          xlabel: str = "env steps", ylabel: str = "eval return", band: dict | None = None):
+    """Lines ``name -> (x, y)``; ``band`` optionally maps a name to (x, low, high) for a shaded interval."""
+    fig, ax = plt.subplots(figsize=(6, 3.6), constrained_layout=True)
+    for name, (x, y) in curves.items():
+        ax.plot(x, y, label=name)
+        if band and name in band:
+            bx, low, high = band[name]
+            ax.fill_between(bx, low, high, alpha=0.2)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    if len(curves) > 1:
+        ax.legend()
+    return fig
+
+
+def figure_to_array(fig) -> np.ndarray:
+    """RGB uint8 [H, W, 3] of a figure (closes it)."""
+    fig.canvas.draw()
+    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return image
+
+
+def pendulum_frames(theta, size: int = 64, upright_zero: bool = True) -> np.ndarray:
+    """Frames [T, 3, H, W] uint8 of a pendulum drawn at angles ``theta`` [T] (0 = upright).
+
+    A rasterized rod from the centre with a dark bob; no renderer or display needed.
+    """
+    theta = np.asarray(theta, dtype=np.float32).reshape(-1)
+    coords = (np.arange(size, dtype=np.float32) + 0.5) / size * 2.0 - 1.0
+    xx, yy = np.meshgrid(coords, -coords)
+    length = 0.8
+    tip_x = length * np.sin(theta)[:, None, None]
+    tip_y = (length if upright_zero else -length) * np.cos(theta)[:, None, None]
+    along = np.clip((xx * tip_x + yy * tip_y) / (length**2), 0.0, 1.0)
+    dist_rod = np.hypot(xx - along * tip_x, yy - along * tip_y)
+    dist_bob = np.hypot(xx - tip_x, yy - tip_y)
+    frames = np.full((theta.size, size, size, 3), 255, dtype=np.uint8)
+    rod = dist_rod < 0.06
+    frames[rod] = (204, 77, 77)
+    frames[dist_bob < 0.12] = (80, 30, 30)
+    frames[:, np.hypot(xx, yy) < 0.05] = (40, 40, 40)
+    return frames.transpose(0, 3, 1, 2)
+

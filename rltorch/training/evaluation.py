@@ -1,0 +1,60 @@
+"""Batched deterministic evaluation: N greedy episodes at once on an N-copy env.
+
+The evaluation env is reseeded before every evaluation, so each one starts from the same N
+initial states and successive evaluations differ only through the policy. An episode's return is
+the sum of rewards up to and including its first ``done``; copies that finish early keep
+stepping (auto-reset) but their later rewards are masked out.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import torch
+from torchrl.envs import EnvBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+
+@dataclass
+class EvalResult:
+    returns: torch.Tensor  # [N] undiscounted return of each episode
+    lengths: torch.Tensor  # [N] steps until the first done (max_steps if none)
+    wall_time_s: float
+    observations: torch.Tensor | None = field(default=None, repr=False)  # [N, T, d] when kept
+
+    @property
+    def return_mean(self) -> float:
+        return float(self.returns.mean())
+
+    @property
+    def return_std(self) -> float:
+        return float(self.returns.std(unbiased=False))
+
+    @property
+    def episodes(self) -> int:
+        return int(self.returns.numel())
+
+    def as_dict(self) -> dict:
+        return {"return_mean": self.return_mean, "return_std": self.return_std, "episodes": self.episodes}
+
+
+@torch.no_grad()
+def evaluate(env: EnvBase, policy, *, max_steps: int, seed: int | None = None,
+             keep_observations: bool = False) -> EvalResult:
+    """Runs ``env.batch_size[0]`` greedy episodes of at most ``max_steps`` steps in parallel."""
+    start = time.perf_counter()
+    if seed is not None:
+        env.set_seed(int(seed))
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(max_steps, policy, break_when_any_done=False, break_when_all_done=True)
+    reward = rollout.get(("next", "reward")).reshape(*rollout.batch_size, -1).sum(-1)
+    done = rollout.get(("next", "done")).reshape(*rollout.batch_size, -1).any(-1)
+    if reward.ndim == 1:
+        reward, done = reward.unsqueeze(0), done.unsqueeze(0)
+    finished_before = torch.cumsum(done.long(), -1) - done.long()
+    alive = finished_before == 0
+    returns = (reward * alive).sum(-1)
+    lengths = alive.sum(-1)
+    observations = rollout.get("observation") if keep_observations else None
+    return EvalResult(returns.float(), lengths, time.perf_counter() - start, observations)

@@ -1,0 +1,112 @@
+"""TensorBoard logging with stable tag prefixes, and the progress bar.
+
+Tags (x axis: env steps):
+
+- ``train/episode_return``, ``train/episode_length``   episodes finished by the collector
+- ``eval/return_mean``, ``eval/return_std``           greedy evaluations; ``eval/video`` their episodes
+- ``losses/<loss_*>``                                every loss term of the objective
+- ``values/td_error``, ``values/q_mean``, ``values/target_mean``
+- ``diagnostics/param_norm`` (the early warning of divergence), ``diagnostics/grad_norm``
+- ``charts/epsilon``, ``charts/env_steps_per_s``, ``charts/updates_per_s``, ``charts/buffer_size``
+- ``params/<name>`` histograms; ``surfaces/value_policy`` images (2-D state envs); ``config`` text
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger("rltorch.train")
+
+
+def flatten_config(cfg) -> dict[str, object]:
+    """{"algo.lr": 0.001, ...}: a nested config as one level of dotted keys."""
+    container = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
+    flat: dict[str, object] = {}
+
+    def visit(prefix: str, node) -> None:
+        if isinstance(node, dict):
+            for key, value in node.items():
+                visit(f"{prefix}.{key}" if prefix else str(key), value)
+        else:
+            flat[prefix] = node
+
+    visit("", container)
+    return flat
+
+
+def config_markdown(cfg) -> str:
+    rows = "\n".join(f"|{key}|{value}|" for key, value in flatten_config(cfg).items())
+    return "|key|value|\n|-|-|\n" + rows
+
+
+class RunLogger:
+    """A ``SummaryWriter`` (or nothing, with ``tensorboard=False``) plus a tqdm progress bar."""
+
+    def __init__(self, run_dir: Path, *, tensorboard: bool, progress: bool | None, total_steps: int,
+                 initial_steps: int = 0):
+        self.writer = None
+        if tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(Path(run_dir) / "tensorboard"),
+                                        purge_step=initial_steps if initial_steps else None)
+        if progress is None:
+            progress = sys.stdout.isatty()
+        self.bar = None
+        if progress:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total_steps, initial=initial_steps, unit="step", dynamic_ncols=True,
+                            file=sys.stdout, smoothing=0.1)
+        self.quiet = not progress
+
+    def scalars(self, values: dict[str, float], step: int) -> None:
+        if self.writer is not None:
+            for tag, value in values.items():
+                self.writer.add_scalar(tag, value, step)
+
+    def histograms(self, module, step: int, prefix: str = "params") -> None:
+        if self.writer is not None:
+            for name, parameter in module.named_parameters():
+                self.writer.add_histogram(f"{prefix}/{name}", parameter.detach().cpu(), step)
+
+    def image(self, tag: str, image: np.ndarray, step: int) -> None:
+        if self.writer is not None:
+            self.writer.add_image(tag, image, step, dataformats="HWC")
+
+    def video(self, tag: str, frames: np.ndarray, step: int, fps: int = 20) -> None:
+        """frames [T, 3, H, W] uint8."""
+        if self.writer is not None:
+            try:
+                self.writer.add_video(tag, frames[None], step, fps=fps)
+            except Exception as error:  # a missing / incompatible moviepy must not stop a run
+                log.warning("video %s not written: %s", tag, error)
+
+    def text(self, tag: str, text: str, step: int = 0) -> None:
+        if self.writer is not None:
+            self.writer.add_text(tag, text, step)
+
+    def advance(self, steps: int, **postfix) -> None:
+        if self.bar is not None:
+            self.bar.update(steps)
+            if postfix:
+                self.bar.set_postfix(postfix, refresh=False)
+
+    def note(self, message: str) -> None:
+        """An event worth a line (evaluations): above the bar on a terminal, to the log otherwise."""
+        if self.bar is not None:
+            self.bar.write(message)
+        else:
+            log.info(message)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        if self.writer is not None:
+            self.writer.flush()
+            self.writer.close()
