@@ -147,7 +147,10 @@ def maze_convergence(gamma: float, *, iterations: int = 16_000, record_every: in
             problem.mdp, problem.features, gamma, update=update, sweep=sweep, groups=problem.groups,
             max_iterations=iterations, tol=0.0, record_every=record_every,
             callback=lambda theta: value_error(problem, problem.features @ theta, v_star))
-        out[update] = (result.history_iterations, torch.stack(result.history))
+        history = torch.stack(result.history)
+        recorded = list(range(record_every, iterations + 1, record_every))
+        padded = torch.cat([history[: len(recorded)], history[-1:].expand(max(len(recorded) - len(history), 0))])
+        out[update] = (recorded, padded)
     return out
 
 

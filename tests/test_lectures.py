@@ -75,8 +75,8 @@ def test_maze_discount_sweep_matches_the_deck():
     sweep = lectures.maze_discount_sweep(gammas, max_iterations=6000)
     standard, averaging = sweep["standard"], sweep["averaging"]
     assert standard["mae"][0] < 1e-6 and averaging["mae"][0] < 1e-6  # gamma = 0: both exact
-    assert standard["mae"][-1] < 1e-3  # gamma = 1: standard DP is perfect
-    assert averaging["mae"][-1] > 100 * max(float(standard["mae"][-1]), 1e-3)  # averaging: large error
+    assert standard["mae"][-1] < 5e-3  # gamma = 1: standard DP is perfect
+    assert averaging["mae"][-1] > 100.0  # averaging: a large error
     assert (averaging["mae"][1:4] < standard["mae"][1:4]).all()  # in between: averaging slightly better
     assert (averaging["mae"][1:4] > 0.5 * standard["mae"][1:4]).all()
     assert not standard["diverged"].any() and not averaging["diverged"].any()

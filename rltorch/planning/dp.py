@@ -8,6 +8,7 @@ non-finite parameter or one beyond ``bound``) and at which iteration, never rais
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -86,10 +87,11 @@ class _Monitor:
         mask = moving.reshape(moving.shape + (1,) * len(reduce_dims))
         return torch.where(mask, new, old)
 
-    def step_members(self, members, old, new, iteration):
-        """The same for parameters [N, A, b] of the active ``members`` only."""
+    def step_members(self, members, old, new, iteration, change):
+        """The same for parameters [N, A, b] of the active ``members`` only; ``change`` [b] is
+        the largest change of Q they caused."""
         finite = torch.isfinite(new).all(0).all(0) & (new.abs().amax((0, 1)) <= self.bound)
-        change = (new - old).abs().nan_to_num(float("inf")).amax((0, 1))
+        change = change.nan_to_num(float("inf"))
         blew_up = members[~finite]
         self.diverged[blew_up] = True
         self.diverged_at[blew_up] = iteration
@@ -132,7 +134,9 @@ class _SampleModel:
     def __init__(self, mdp: FiniteMDP, phi: torch.Tensor, sample_states: torch.Tensor, groups):
         sample = phi[sample_states]
         sparse = bool((sample != 0).float().mean() < 0.25)
-        self.phi_all = phi.to_sparse_csr() if sparse else phi
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+            self.phi_all = phi.to_sparse_csr() if sparse else phi
         self.sample_states = sample_states
         self.next_state = mdp.next_state[sample_states]
         self.prob = mdp.prob[sample_states].unsqueeze(-1)
@@ -142,7 +146,9 @@ class _SampleModel:
         self.project = []
         for group in self.groups:
             block = sample[:, group].t().contiguous()
-            self.project.append(block.to_sparse_csr() if sparse else block)
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+                self.project.append(block.to_sparse_csr() if sparse else block)
         self.mass_sum = [sample[:, g].sum(0).reshape(-1, 1, 1) for g in self.groups]
         self.mass_sq = [sample[:, g].pow(2).sum(0).reshape(-1, 1, 1) for g in self.groups]
 
@@ -197,7 +203,10 @@ def sample_based_q_iteration(
     maze results for standard DP are reproduced by the in-place sweep: a synchronous standard
     sweep over two overlapping tilings overshoots (every state's two features both jump to fit
     the same residual) and oscillates. ``theta0`` is [..., N, A]; ``gamma`` broadcasts against
-    its batch shape. Members that converged or diverged drop out of the computation.
+    its batch shape. A member has converged when no Q(s, a) moved by more than ``tol`` in an
+    iteration, relative to max(1, max |Q|) (parameters may still drift along directions Phi cannot see, e.g. +c on the x
+    tiling and -c on the y tiling); members that converged or diverged drop out of the
+    computation.
     ``callback(theta)`` -> metric [batch] is recorded every ``record_every`` iterations and at
     the end.
     """
@@ -252,7 +261,9 @@ def sample_based_q_iteration(
                 mass = model.mass_sq[index]
                 proposal = new[group] + model.projected(index, y - q) / mass.clamp_min(1e-30)
             new[group] = torch.where(mass > 0, proposal, new[group])
-        theta[:, :, members] = monitor.step_members(members, current, new, iteration)
+        scale = model.q_all(new).abs().amax((0, 1)).clamp_min(1.0)
+        change = model.q_all(new - current).abs().amax((0, 1)) / scale
+        theta[:, :, members] = monitor.step_members(members, current, new, iteration, change)
         if callback is not None and record_every and iteration % int(record_every) == 0:
             history.append(callback(by_member(theta)))
             history_iterations.append(iteration)
