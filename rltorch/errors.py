@@ -43,9 +43,7 @@ def check_choice(value, name: str, allowed: Iterable[str]) -> str:
 
 def check_last_dim(tensor: torch.Tensor, size: int, name: str) -> None:
     if tensor.shape[-1:] != (size,):
-        raise ConfigError(
-            f"{name} must have last dimension {size}, got shape {tuple(tensor.shape)}"
-        )
+        raise ConfigError(f"{name} must have last dimension {size}, got shape {tuple(tensor.shape)}")
 
 
 def check_action_index(action: torch.Tensor, num_actions: int, name: str = "action") -> None:

@@ -29,9 +29,7 @@ class FiniteMDP:
 
     def __post_init__(self):
         if self.next_state.ndim != 3:
-            raise ConfigError(
-                f"next_state must have shape [S, A, K], got {tuple(self.next_state.shape)}"
-            )
+            raise ConfigError(f"next_state must have shape [S, A, K], got {tuple(self.next_state.shape)}")
         shape = self.next_state.shape
         for name in ("prob", "reward"):
             if getattr(self, name).shape != shape:
@@ -40,9 +38,7 @@ class FiniteMDP:
                     f"got {tuple(getattr(self, name).shape)}"
                 )
         if self.terminal.shape != (shape[0],):
-            raise ConfigError(
-                f"terminal must have shape [{shape[0]}], got {tuple(self.terminal.shape)}"
-            )
+            raise ConfigError(f"terminal must have shape [{shape[0]}], got {tuple(self.terminal.shape)}")
         if int(self.next_state.min()) < 0 or int(self.next_state.max()) >= shape[0]:
             raise ConfigError(f"next_state entries must be in 0..{shape[0] - 1}")
         if (self.prob < 0).any():

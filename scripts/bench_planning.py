@@ -34,13 +34,17 @@ def timed(fn, repeats: int) -> tuple[float, object]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--steps", type=int, default=2000, help="Q-learning steps per learner")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"command: python {' '.join(sys.argv)}\ntorch {torch.__version__}, threads {torch.get_num_threads()}\n")
+    print(
+        f"command: python {' '.join(sys.argv)}\ntorch {torch.__version__}, threads {torch.get_num_threads()}\n"
+    )
     gammas = torch.linspace(0, 1, 21)
     problem = lectures.maze_problem("empty")
     rows = []
@@ -49,16 +53,28 @@ def main() -> None:
     for sweep in ("in_place", "synchronous"):
         seconds, result = timed(lambda s=sweep: lectures.maze_discount_sweep(gammas, sweep=s), args.repeats)
         iters = {u: int(result[u]["iterations"].sum()) for u in ("standard", "averaging")}
-        rows.append((f"maze sample-based DP sweep, 21 discounts x 2 backups, {sweep}", seconds,
-                     f"{iters['standard'] + iters['averaging']} member-iterations"))
+        rows.append(
+            (
+                f"maze sample-based DP sweep, 21 discounts x 2 backups, {sweep}",
+                seconds,
+                f"{iters['standard'] + iters['averaging']} member-iterations",
+            )
+        )
     base = None
     for learners in (1, 32, 1024):
-        seconds, _ = timed(lambda n=learners: lectures.cleaning_robot_learning(num_steps=args.steps, learners=n),
-                           args.repeats)
+        seconds, _ = timed(
+            lambda n=learners: lectures.cleaning_robot_learning(num_steps=args.steps, learners=n),
+            args.repeats,
+        )
         rate = learners * args.steps / seconds
         base = base or rate
-        rows.append((f"cleaning robot Q-learning, {learners} learners x {args.steps} steps", seconds,
-                     f"{rate:,.0f} learner-steps/s ({rate / base:.1f}x one learner)"))
+        rows.append(
+            (
+                f"cleaning robot Q-learning, {learners} learners x {args.steps} steps",
+                seconds,
+                f"{rate:,.0f} learner-steps/s ({rate / base:.1f}x one learner)",
+            )
+        )
     print("| benchmark | seconds | notes |\n|---|---:|---|")
     for name, seconds, note in rows:
         print(f"| {name} | {seconds:.2f} | {note} |")

@@ -47,38 +47,70 @@ def section(title: str, header: list[str], rows: list[list], out: Path, name: st
 def cleaning_robot(out: Path, quick: bool) -> None:
     optimum = lectures.cleaning_robot_optimum(0.5)
     steps = 1500 if quick else 3000
-    learned = {t: lectures.cleaning_robot_learning(t, num_steps=steps, learners=32) for t in ("q_learning", "sarsa")}
+    learned = {
+        t: lectures.cleaning_robot_learning(t, num_steps=steps, learners=32) for t in ("q_learning", "sarsa")
+    }
     q_eps = lectures.epsilon_greedy_fixed_point(cleaning_robot_mdp(), 0.5, 0.3)
     rows = []
     for x in range(6):
         for j, u in enumerate((-1, 1)):
             tables = {t: r.q_table(torch.arange(6)).mean(0) for t, r in learned.items()}
-            rows.append([x, u, float(optimum.q[x, j]), float(tables["q_learning"][x, j]),
-                         float(tables["sarsa"][x, j]), float(q_eps[x, j])])
-    section("Cleaning robot, gamma = 0.5 (deck 000 slides 19-28): Q* and learned Q (mean of 32 learners, "
-            f"{steps} steps, alpha 0.2, eps 0.3)",
-            ["x", "u", "Q* (Q-iteration)", "Q-learning", "SARSA", "Q of eps-greedy (SARSA's target)"], rows,
-            out, "cleaning_robot_q")
-    policies = [[name, " ".join("%+d" % (-1 if a == 0 else 1) for a in policy.tolist())]
-                for name, policy in [("Q-iteration", optimum.policy[1:5])] +
-                [(t, r.q_table(torch.arange(6)).mean(0).argmax(-1)[1:5]) for t, r in learned.items()]]
-    section("Greedy policy h(1..4)", ["method", "h(1) h(2) h(3) h(4)"], policies, out, "cleaning_robot_policy")
+            rows.append(
+                [
+                    x,
+                    u,
+                    float(optimum.q[x, j]),
+                    float(tables["q_learning"][x, j]),
+                    float(tables["sarsa"][x, j]),
+                    float(q_eps[x, j]),
+                ]
+            )
+    section(
+        "Cleaning robot, gamma = 0.5 (deck 000 slides 19-28): Q* and learned Q (mean of 32 learners, "
+        f"{steps} steps, alpha 0.2, eps 0.3)",
+        ["x", "u", "Q* (Q-iteration)", "Q-learning", "SARSA", "Q of eps-greedy (SARSA's target)"],
+        rows,
+        out,
+        "cleaning_robot_q",
+    )
+    policies = [
+        [name, " ".join(f"{-1 if a == 0 else 1:+d}" for a in policy.tolist())]
+        for name, policy in [("Q-iteration", optimum.policy[1:5])]
+        + [(t, r.q_table(torch.arange(6)).mean(0).argmax(-1)[1:5]) for t, r in learned.items()]
+    ]
+    section(
+        "Greedy policy h(1..4)", ["method", "h(1) h(2) h(3) h(4)"], policies, out, "cleaning_robot_policy"
+    )
 
 
 def averaging_bias(out: Path) -> None:
     values = lectures.averaging_bias_example()
-    section("Averaging bias (deck 001): examples phi=0.5 -> 1, phi=1 -> 2",
-            ["update", "theta", "deck"], [["standard", values["standard"], "2"],
-                                          ["averaging", values["averaging"], "5/3"]], out, "averaging_bias")
+    section(
+        "Averaging bias (deck 001): examples phi=0.5 -> 1, phi=1 -> 2",
+        ["update", "theta", "deck"],
+        [["standard", values["standard"], "2"], ["averaging", values["averaging"], "5/3"]],
+        out,
+        "averaging_bias",
+    )
 
 
 def divergence(out: Path, quick: bool) -> None:
-    rows = lectures.divergence_experiment(gammas=(0.6, 0.7, 0.8, 0.9, 1.0), hs=(2.5, 5.0, 10.0),
-                                          runs=16 if quick else 64, num_steps=3000 if quick else 6000)
-    section("Divergence example (deck 001): online value iteration, diverges iff h > 1/(0.5 gamma - 0.25)",
-            ["gamma", "h", "threshold", "must diverge", "update", "diverged fraction", "median max|theta|"],
-            [[r.gamma, r.h, r.threshold, r.h > r.threshold, r.update, r.diverged_fraction, r.max_abs_theta]
-             for r in rows], out, "divergence")
+    rows = lectures.divergence_experiment(
+        gammas=(0.6, 0.7, 0.8, 0.9, 1.0),
+        hs=(2.5, 5.0, 10.0),
+        runs=16 if quick else 64,
+        num_steps=3000 if quick else 6000,
+    )
+    section(
+        "Divergence example (deck 001): online value iteration, diverges iff h > 1/(0.5 gamma - 0.25)",
+        ["gamma", "h", "threshold", "must diverge", "update", "diverged fraction", "median max|theta|"],
+        [
+            [r.gamma, r.h, r.threshold, r.h > r.threshold, r.update, r.diverged_fraction, r.max_abs_theta]
+            for r in rows
+        ],
+        out,
+        "divergence",
+    )
 
 
 def maze(out: Path, quick: bool) -> None:
@@ -91,37 +123,100 @@ def maze(out: Path, quick: bool) -> None:
     started = time.perf_counter()
     sweep = lectures.maze_discount_sweep(gammas)
     elapsed = time.perf_counter() - started
-    rows = [[float(g), float(sweep["standard"]["mae"][i]), float(sweep["averaging"]["mae"][i]),
-             float(sweep["standard"]["mse"][i]), float(sweep["averaging"]["mse"][i]),
-             int(sweep["standard"]["iterations"][i]), int(sweep["averaging"]["iterations"][i]),
-             bool(sweep["standard"]["diverged"][i])] for i, g in enumerate(gammas.tolist())]
-    section(f"Empty maze: value-function error vs discount (in-place sweeps, {elapsed:.1f} s for both backups)",
-            ["gamma", "standard mean|V-V*|", "averaging mean|V-V*|", "standard MSE", "averaging MSE",
-             "standard iters", "averaging iters", "standard diverged"], rows, out, "maze_error_vs_discount")
+    rows = [
+        [
+            float(g),
+            float(sweep["standard"]["mae"][i]),
+            float(sweep["averaging"]["mae"][i]),
+            float(sweep["standard"]["mse"][i]),
+            float(sweep["averaging"]["mse"][i]),
+            int(sweep["standard"]["iterations"][i]),
+            int(sweep["averaging"]["iterations"][i]),
+            bool(sweep["standard"]["diverged"][i]),
+        ]
+        for i, g in enumerate(gammas.tolist())
+    ]
+    section(
+        f"Empty maze: value-function error vs discount (in-place sweeps, {elapsed:.1f} s for both backups)",
+        [
+            "gamma",
+            "standard mean|V-V*|",
+            "averaging mean|V-V*|",
+            "standard MSE",
+            "averaging MSE",
+            "standard iters",
+            "averaging iters",
+            "standard diverged",
+        ],
+        rows,
+        out,
+        "maze_error_vs_discount",
+    )
 
     iterations = 4000 if quick else 16000
     convergence = lectures.maze_convergence(0.95, iterations=iterations, record_every=100)
-    rows = [[it, float(convergence["standard"][1][k]), float(convergence["averaging"][1][k])]
-            for k, it in enumerate(convergence["standard"][0]) if k % 10 == 0 or k == len(convergence["standard"][0]) - 1]
-    section("Empty maze: error vs iterations, gamma = 0.95", ["iteration", "standard", "averaging"], rows,
-            out, "maze_convergence")
+    rows = [
+        [it, float(convergence["standard"][1][k]), float(convergence["averaging"][1][k])]
+        for k, it in enumerate(convergence["standard"][0])
+        if k % 10 == 0 or k == len(convergence["standard"][0]) - 1
+    ]
+    section(
+        "Empty maze: error vs iterations, gamma = 0.95",
+        ["iteration", "standard", "averaging"],
+        rows,
+        out,
+        "maze_convergence",
+    )
 
     sensitivity = []
     for gamma in (0.5, 0.9):
         for sweep_kind in ("in_place", "synchronous"):
-            for row in lectures.maze_init_sensitivity(gamma, draws=5 if quick else 10,
-                                                      max_iterations=2000 if quick else 5000, sweep=sweep_kind):
-                sensitivity.append([gamma, sweep_kind, row["update"], row["scale"], row["draws"], row["converged"],
-                                    row["diverged"], row["error_median"], row["spread_between_draws"]])
-    section("Empty maze: random initial parameters theta_0 ~ U[0, scale]",
-            ["gamma", "sweep", "update", "scale", "draws", "converged", "diverged", "median mean|V-V*|",
-             "max spread between draws"], sensitivity, out, "maze_init_sensitivity")
+            for row in lectures.maze_init_sensitivity(
+                gamma, draws=5 if quick else 10, max_iterations=2000 if quick else 5000, sweep=sweep_kind
+            ):
+                sensitivity.append(
+                    [
+                        gamma,
+                        sweep_kind,
+                        row["update"],
+                        row["scale"],
+                        row["draws"],
+                        row["converged"],
+                        row["diverged"],
+                        row["error_median"],
+                        row["spread_between_draws"],
+                    ]
+                )
+    section(
+        "Empty maze: random initial parameters theta_0 ~ U[0, scale]",
+        [
+            "gamma",
+            "sweep",
+            "update",
+            "scale",
+            "draws",
+            "converged",
+            "diverged",
+            "median mean|V-V*|",
+            "max spread between draws",
+        ],
+        sensitivity,
+        out,
+        "maze_init_sensitivity",
+    )
 
     steps = lectures.wall_maze_steps(gammas[1:])
-    rows = [[float(g), int(steps["standard"][i]), int(steps["averaging"][i]), int(steps["optimal"])]
-            for i, g in enumerate(gammas[1:].tolist())]
-    section("Wall maze: total greedy steps from all starts (capped at 1000 per start)",
-            ["gamma", "standard", "averaging", "optimal"], rows, out, "wall_maze_steps")
+    rows = [
+        [float(g), int(steps["standard"][i]), int(steps["averaging"][i]), int(steps["optimal"])]
+        for i, g in enumerate(gammas[1:].tolist())
+    ]
+    section(
+        "Wall maze: total greedy steps from all starts (capped at 1000 per start)",
+        ["gamma", "standard", "averaging", "optimal"],
+        rows,
+        out,
+        "wall_maze_steps",
+    )
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for update in ("averaging", "standard"):
@@ -141,7 +236,9 @@ def maze(out: Path, quick: bool) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--out", type=Path, default=Path("results/lectures"))
     parser.add_argument("--quick", action="store_true", help="fewer steps and draws (about a minute)")
     args = parser.parse_args()

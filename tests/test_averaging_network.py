@@ -22,20 +22,32 @@ def random_mdp(states, actions, generator):
 
 @settings(max_examples=25, deadline=None)
 @given(
-    states=st.integers(2, 6), actions=st.integers(2, 4), gamma=st.floats(0.0, 0.99),
-    alpha=st.floats(0.01, 1.0), scale=st.floats(0.0, 50.0), trunk=st.sampled_from(["frozen", "averaging", "standard"]),
-    output=st.sampled_from(["softmax", "normalized_relu"]), target_network=st.booleans(), seed=st.integers(0, 10_000),
+    states=st.integers(2, 6),
+    actions=st.integers(2, 4),
+    gamma=st.floats(0.0, 0.99),
+    alpha=st.floats(0.01, 1.0),
+    scale=st.floats(0.0, 50.0),
+    trunk=st.sampled_from(["frozen", "averaging", "standard"]),
+    output=st.sampled_from(["softmax", "normalized_relu"]),
+    target_network=st.booleans(),
+    seed=st.integers(0, 10_000),
 )
-def test_averaging_head_never_leaves_its_bound(states, actions, gamma, alpha, scale, trunk, output,
-                                               target_network, seed):
+def test_averaging_head_never_leaves_its_bound(
+    states, actions, gamma, alpha, scale, trunk, output, target_network, seed
+):
     """max|theta_k| <= max(max|theta_0|, r_max / (1 - gamma)) for every step k (plain SGD, alpha <= 1)."""
     generator = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     mdp = random_mdp(states, actions, generator)
     trunk_net = MLPFeatures(states, (16, 8), activation="tanh", output=output)
     q = LinearQ(trunk_net, actions, init="uniform", init_low=-scale, init_high=scale)
-    loss = ApproxQLoss(TensorDictModule(q, ["observation"], ["action_value"]), gamma=gamma, update="averaging",
-                       trunk=trunk, delay_value=target_network)
+    loss = ApproxQLoss(
+        TensorDictModule(q, ["observation"], ["action_value"]),
+        gamma=gamma,
+        update="averaging",
+        trunk=trunk,
+        delay_value=target_network,
+    )
     head = [p for name, p in loss.named_parameters() if name.endswith("theta")]
     trunk_params = [p for name, p in loss.named_parameters() if not name.endswith("theta")]
     optimizer = torch.optim.SGD([{"params": head, "lr": alpha}, {"params": trunk_params, "lr": 0.05}])
@@ -47,11 +59,19 @@ def test_averaging_head_never_leaves_its_bound(states, actions, gamma, alpha, sc
         state = torch.randint(states, (16,), generator=generator)
         action = torch.randint(actions, (16,), generator=generator)
         next_state, reward, terminated = mdp.sample(state, action, generator)
-        batch = TensorDict({
-            "observation": eye[state], "action": action,
-            "next": {"observation": eye[next_state], "reward": reward.unsqueeze(-1),
-                     "terminated": terminated.unsqueeze(-1), "done": terminated.unsqueeze(-1)},
-        }, batch_size=[16])
+        batch = TensorDict(
+            {
+                "observation": eye[state],
+                "action": action,
+                "next": {
+                    "observation": eye[next_state],
+                    "reward": reward.unsqueeze(-1),
+                    "terminated": terminated.unsqueeze(-1),
+                    "done": terminated.unsqueeze(-1),
+                },
+            },
+            batch_size=[16],
+        )
         optimizer.zero_grad()
         loss(batch)["loss_q"].backward()
         optimizer.step()

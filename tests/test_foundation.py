@@ -132,11 +132,19 @@ def test_softmax_trunk_gives_normalized_weights():
 
 def make_batch(obs, action, reward, next_obs, terminated):
     n = obs.shape[0]
-    return TensorDict({
-        "observation": obs, "action": action,
-        "next": {"observation": next_obs, "reward": reward.unsqueeze(-1),
-                 "terminated": terminated.unsqueeze(-1), "done": terminated.unsqueeze(-1)},
-    }, batch_size=[n])
+    return TensorDict(
+        {
+            "observation": obs,
+            "action": action,
+            "next": {
+                "observation": next_obs,
+                "reward": reward.unsqueeze(-1),
+                "terminated": terminated.unsqueeze(-1),
+                "done": terminated.unsqueeze(-1),
+            },
+        },
+        batch_size=[n],
+    )
 
 
 @pytest.mark.parametrize("update", ["standard", "averaging"])
@@ -144,8 +152,13 @@ def test_one_sgd_step_on_the_loss_is_the_decks_update(update):
     features = Normalized(RBFGrid([0.0], [1.0], 5))
     q = LinearQ(features, 3, init="normal", init_std=1.0)
     theta0 = q.theta.detach().clone()
-    loss = ApproxQLoss(TensorDictModule(q, ["observation"], ["action_value"]), gamma=0.9, update=update,
-                       delay_value=False, reduction="sum")
+    loss = ApproxQLoss(
+        TensorDictModule(q, ["observation"], ["action_value"]),
+        gamma=0.9,
+        update=update,
+        delay_value=False,
+        reduction="sum",
+    )
     x, x_next = torch.tensor([[0.3]]), torch.tensor([[0.7]])
     batch = make_batch(x, torch.tensor([1]), torch.tensor([0.5]), x_next, torch.tensor([False]))
     alpha = 0.1
@@ -174,13 +187,21 @@ def test_sample_based_dp_reports_divergence_instead_of_raising():
     """Two states, phi = (1, 2), x1 -> x2 -> x2, rewards 0: T(theta) = 6 gamma theta / 5 for standard DP."""
     mdp = FiniteMDP.deterministic(torch.tensor([[1], [1]]), torch.zeros(2, 1), torch.tensor([False, False]))
     features = torch.tensor([[1.0], [2.0]])
-    standard = sample_based_q_iteration(mdp, features, 0.99, update="standard", theta0=torch.ones(1, 1),
-                                        bound=1e6, max_iterations=1000)
+    standard = sample_based_q_iteration(
+        mdp, features, 0.99, update="standard", theta0=torch.ones(1, 1), bound=1e6, max_iterations=1000
+    )
     assert bool(standard.diverged) and not bool(standard.converged)
     growth = math.log(1e6) / math.log(6 * 0.99 / 5)
     assert abs(int(standard.diverged_at) - growth) <= 2
-    averaging = sample_based_q_iteration(mdp, torch.ones(2, 1), 0.99, update="averaging", theta0=torch.ones(1, 1),
-                                         max_iterations=5000, tol=1e-8)
+    averaging = sample_based_q_iteration(
+        mdp,
+        torch.ones(2, 1),
+        0.99,
+        update="averaging",
+        theta0=torch.ones(1, 1),
+        max_iterations=5000,
+        tol=1e-8,
+    )
     assert bool(averaging.converged) and not bool(averaging.diverged)
 
 
@@ -189,14 +210,21 @@ def test_synchronous_standard_sweep_oscillates_where_in_place_converges():
     cmac = Normalized(TileCoding([-0.5, -0.5], [10.5, 10.5], 11, [[0], [1]]))
     phi = cmac(cells.float())
     sync = sample_based_q_iteration(mdp, phi, 0.0, update="standard", sweep="synchronous", max_iterations=200)
-    in_place = sample_based_q_iteration(mdp, phi, 0.0, update="standard", groups=cmac.groups, max_iterations=200)
+    in_place = sample_based_q_iteration(
+        mdp, phi, 0.0, update="standard", groups=cmac.groups, max_iterations=200
+    )
     assert not bool(sync.converged) and bool(in_place.converged)
     torch.testing.assert_close(in_place.q[mdp.nonterminal], torch.full((120, 4), -1.0), atol=1e-5, rtol=0)
 
 
 def test_envs_have_valid_specs_and_batch():
-    for env in (CleaningRobotEnv(batch_size=4), MazeEnv("wall", batch_size=3), DivergenceEnv(batch_size=2),
-                make_env("pendulum", batch_size=8), make_env("dc_motor_pendulum", batch_size=2)):
+    for env in (
+        CleaningRobotEnv(batch_size=4),
+        MazeEnv("wall", batch_size=3),
+        DivergenceEnv(batch_size=2),
+        make_env("pendulum", batch_size=8),
+        make_env("dc_motor_pendulum", batch_size=2),
+    ):
         check_env_specs(env)
 
 
@@ -226,6 +254,7 @@ def test_bad_inputs_name_the_argument_and_allowed_values():
         q_iteration(mdp, 1.5)
     with pytest.raises(ConfigError, match="alpha must be > 0"):
         from rltorch.learning import learn_online
+
         learn_online(CleaningRobotEnv(batch_size=2), OneHot(6), gamma=0.5, alpha=0.0, num_steps=1)
     with pytest.raises(ConfigError, match=r"maze layout 'spiral' is unknown; allowed: \['empty', 'wall'\]"):
         maze_mdp("spiral")

@@ -14,7 +14,18 @@ from rltorch.approximators.features import (
 from rltorch.approximators.heads import LinearHead, LinearPolicy, LinearQ, LinearV
 
 __all__ = [
-    "ActionGrid", "FeatureMap", "FuzzyGrid", "IdentityFeatures", "LinearHead", "LinearPolicy",
-    "LinearQ", "LinearV", "MLPFeatures", "Normalized", "OneHot", "RBFGrid", "TileCoding",
+    "ActionGrid",
+    "FeatureMap",
+    "FuzzyGrid",
+    "IdentityFeatures",
+    "LinearHead",
+    "LinearPolicy",
+    "LinearQ",
+    "LinearV",
+    "MLPFeatures",
+    "Normalized",
+    "OneHot",
+    "RBFGrid",
+    "TileCoding",
     "action_grid",
 ]

@@ -48,9 +48,7 @@ class ActionGrid(Transform):
     def transform_input_spec(self, input_spec):
         spec = self.parent.full_action_spec_unbatched[self.action_key]
         if not isinstance(spec, Bounded):
-            raise ConfigError(
-                f"ActionGrid needs a bounded continuous action spec, got {type(spec).__name__}"
-            )
+            raise ConfigError(f"ActionGrid needs a bounded continuous action spec, got {type(spec).__name__}")
         self.grid = action_grid(spec.space.low, spec.space.high, self.num_per_dim).to(spec.dtype)
         self._action_shape = spec.shape
         discrete = Categorical(n=self.grid.shape[0], shape=(), device=spec.device)

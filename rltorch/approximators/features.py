@@ -30,7 +30,9 @@ def _grid_bounds(low, high) -> tuple[torch.Tensor, torch.Tensor]:
     if low.shape != high.shape:
         raise ConfigError(f"low and high must have the same length, got {low.numel()} and {high.numel()}")
     if not (high > low).all():
-        raise ConfigError(f"high must exceed low in every dimension, got low={low.tolist()} high={high.tolist()}")
+        raise ConfigError(
+            f"high must exceed low in every dimension, got low={low.tolist()} high={high.tolist()}"
+        )
     return low, high
 
 
@@ -88,8 +90,7 @@ class OneHot(FeatureMap):
             x = x.round().long()
         if x.numel() and (int(x.min()) < 0 or int(x.max()) >= self.num_features):
             raise ConfigError(
-                f"state index must be in 0..{self.num_features - 1}, got "
-                f"[{int(x.min())}, {int(x.max())}]"
+                f"state index must be in 0..{self.num_features - 1}, got [{int(x.min())}, {int(x.max())}]"
             )
         return nn.functional.one_hot(x, self.num_features).to(torch.get_default_dtype())
 
@@ -140,7 +141,9 @@ class FuzzyGrid(FeatureMap):
         for d, count in enumerate(self.counts):
             cores = self.low[d] + self.spacing[d] * torch.arange(count, dtype=x.dtype)
             hats = (1 - (x[..., d : d + 1] - cores).abs() / self.spacing[d]).clamp_min(0)
-            membership = hats if membership is None else (membership.unsqueeze(-1) * hats.unsqueeze(-2)).flatten(-2)
+            membership = (
+                hats if membership is None else (membership.unsqueeze(-1) * hats.unsqueeze(-2)).flatten(-2)
+            )
         return membership
 
 
@@ -152,8 +155,15 @@ class RBFGrid(FeatureMap):
     ``normalized=True`` returns phi / sum(phi).
     """
 
-    def __init__(self, low, high, num_centers: int | Sequence[int] = 5, width=None,
-                 periodic: Sequence[int] = (), normalized: bool = False):
+    def __init__(
+        self,
+        low,
+        high,
+        num_centers: int | Sequence[int] = 5,
+        width=None,
+        periodic: Sequence[int] = (),
+        normalized: bool = False,
+    ):
         super().__init__()
         low, high = _grid_bounds(low, high)
         self.in_dim = low.numel()
@@ -164,9 +174,9 @@ class RBFGrid(FeatureMap):
                 axes.append(low[d] + (high[d] - low[d]) * torch.arange(count) / count)
             else:
                 axes.append(torch.linspace(float(low[d]), float(high[d]), count))
-        spacing = torch.stack([
-            (high[d] - low[d]) / (c if d in periodic else max(c - 1, 1)) for d, c in enumerate(counts)
-        ])
+        spacing = torch.stack(
+            [(high[d] - low[d]) / (c if d in periodic else max(c - 1, 1)) for d, c in enumerate(counts)]
+        )
         if width is None:
             width_vec = spacing
         else:
@@ -179,8 +189,12 @@ class RBFGrid(FeatureMap):
         centers = torch.cartesian_prod(*axes).reshape(-1, self.in_dim)
         self.register_buffer("centers", centers)
         self.register_buffer("width", width_vec)
-        self.register_buffer("period", torch.where(
-            torch.tensor([d in periodic for d in range(self.in_dim)]), high - low, torch.zeros_like(low)))
+        self.register_buffer(
+            "period",
+            torch.where(
+                torch.tensor([d in periodic for d in range(self.in_dim)]), high - low, torch.zeros_like(low)
+            ),
+        )
         self._normalized = bool(normalized)
         self.num_features = centers.shape[0]
 
@@ -210,8 +224,9 @@ class TileCoding(FeatureMap):
     ``[[0], [1]]``, one tiling on x and one on y). Each tiling is one feature group.
     """
 
-    def __init__(self, low, high, tiles: int | Sequence[int] = 10,
-                 tilings: int | Sequence[Sequence[int]] = 1):
+    def __init__(
+        self, low, high, tiles: int | Sequence[int] = 10, tilings: int | Sequence[Sequence[int]] = 1
+    ):
         super().__init__()
         low, high = _grid_bounds(low, high)
         self.in_dim = low.numel()
@@ -233,7 +248,7 @@ class TileCoding(FeatureMap):
         start = 0
         for dims, offset in specs:
             sizes = [int(counts[d]) + (1 if offset > 0 else 0) for d in dims]
-            strides = [math.prod(sizes[i + 1:]) for i in range(len(sizes))]
+            strides = [math.prod(sizes[i + 1 :]) for i in range(len(sizes))]
             self.tilings.append((dims, offset, sizes, strides, start))
             start += math.prod(sizes)
         self.num_features = start
@@ -296,8 +311,14 @@ class MLPFeatures(FeatureMap):
     ``temperature`` divides the logits of the softmax.
     """
 
-    def __init__(self, in_dim: int, hidden: Sequence[int] = (64, 64), activation: str = "relu",
-                 output: str | None = None, temperature: float = 1.0):
+    def __init__(
+        self,
+        in_dim: int,
+        hidden: Sequence[int] = (64, 64),
+        activation: str = "relu",
+        output: str | None = None,
+        temperature: float = 1.0,
+    ):
         super().__init__()
         check_choice(activation, "activation", ACTIVATIONS)
         output = activation if output is None else output

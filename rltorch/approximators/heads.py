@@ -22,9 +22,17 @@ INITS = ("zeros", "uniform", "normal")
 class LinearHead(nn.Module):
     """y(x) = phi(x)^T theta, theta in R^{N x M} (per ensemble member)."""
 
-    def __init__(self, features: FeatureMap, out_dim: int, *, ensemble: Sequence[int] = (),
-                 init: str = "zeros", init_low: float = 0.0, init_high: float = 1.0,
-                 init_std: float = 0.01):
+    def __init__(
+        self,
+        features: FeatureMap,
+        out_dim: int,
+        *,
+        ensemble: Sequence[int] = (),
+        init: str = "zeros",
+        init_low: float = 0.0,
+        init_high: float = 1.0,
+        init_std: float = 0.01,
+    ):
         super().__init__()
         if int(out_dim) < 1:
             raise ConfigError(f"out_dim must be >= 1, got {out_dim}")
@@ -59,9 +67,7 @@ class LinearHead(nn.Module):
 
     def head(self, phi: torch.Tensor) -> torch.Tensor:
         if phi.shape[-1] != self.num_features:
-            raise ConfigError(
-                f"features have {phi.shape[-1]} entries but theta expects {self.num_features}"
-            )
+            raise ConfigError(f"features have {phi.shape[-1]} entries but theta expects {self.num_features}")
         return (phi.unsqueeze(-2) @ self.theta).squeeze(-2)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -81,8 +87,10 @@ class LinearQ(LinearHead):
     def theta_of(self, action: torch.Tensor, batch_shape: torch.Size) -> torch.Tensor:
         """theta_{., a} for each sample: [*batch, N], batch ending in the ensemble dims."""
         check_action_index(action, self.num_actions)
-        theta = self.theta.expand(tuple(batch_shape) + self.theta.shape[len(self.ensemble):])
-        index = action.reshape(tuple(batch_shape) + (1, 1)).expand(tuple(batch_shape) + (self.num_features, 1))
+        theta = self.theta.expand(tuple(batch_shape) + self.theta.shape[len(self.ensemble) :])
+        index = action.reshape(tuple(batch_shape) + (1, 1)).expand(
+            tuple(batch_shape) + (self.num_features, 1)
+        )
         return theta.gather(-1, index).squeeze(-1)
 
 

@@ -60,6 +60,16 @@ def make_env(name: str, **kwargs) -> EnvBase:
 
 
 __all__ = [
-    "ENVIRONMENTS", "CleaningRobotEnv", "DCMotorPendulumEnv", "DivergenceEnv", "FiniteMDPEnv", "MazeEnv",
-    "TorchPendulumEnv", "cleaning_robot_mdp", "divergence_mdp", "divergence_threshold", "make_env", "maze_mdp",
+    "ENVIRONMENTS",
+    "CleaningRobotEnv",
+    "DCMotorPendulumEnv",
+    "DivergenceEnv",
+    "FiniteMDPEnv",
+    "MazeEnv",
+    "TorchPendulumEnv",
+    "cleaning_robot_mdp",
+    "divergence_mdp",
+    "divergence_threshold",
+    "make_env",
+    "maze_mdp",
 ]

@@ -21,8 +21,11 @@ def divergence_mdp() -> FiniteMDP:
     next_state[0, -1] = 1
     next_state[1] = 1
     return FiniteMDP.deterministic(
-        next_state, torch.zeros(2, 10), torch.tensor([False, True]),
-        start_states=torch.tensor([0]), state_names=("0.5", "1"),
+        next_state,
+        torch.zeros(2, 10),
+        torch.tensor([False, True]),
+        start_states=torch.tensor([0]),
+        state_names=("0.5", "1"),
         action_names=tuple(f"{a:.1f}" for a in ACTION_VALUES.tolist()),
     )
 
@@ -37,5 +40,6 @@ class DivergenceEnv(FiniteMDPEnv):
     """Batched divergence example; ``observation`` is s itself (0.5 or 1)."""
 
     def __init__(self, batch_size=(), seed=None):
-        super().__init__(divergence_mdp(), observations=STATE_VALUES.unsqueeze(-1),
-                         batch_size=batch_size, seed=seed)
+        super().__init__(
+            divergence_mdp(), observations=STATE_VALUES.unsqueeze(-1), batch_size=batch_size, seed=seed
+        )

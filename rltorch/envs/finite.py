@@ -20,8 +20,14 @@ from rltorch.mdp import FiniteMDP
 class FiniteMDPEnv(EnvBase):
     """N independent copies of a finite MDP, sampled from its transition model."""
 
-    def __init__(self, mdp: FiniteMDP, observations: torch.Tensor | None = None,
-                 batch_size=(), max_steps: int | None = None, seed: int | None = None):
+    def __init__(
+        self,
+        mdp: FiniteMDP,
+        observations: torch.Tensor | None = None,
+        batch_size=(),
+        max_steps: int | None = None,
+        seed: int | None = None,
+    ):
         batch_size = torch.Size([batch_size] if isinstance(batch_size, int) else batch_size)
         super().__init__(batch_size=batch_size)
         self.mdp = mdp
@@ -60,19 +66,23 @@ class FiniteMDPEnv(EnvBase):
 
     def _observe(self, state, step_count, **extra) -> TensorDict:
         return TensorDict(
-            state=state, observation=self.observations[state], step_count=step_count,
-            **extra, batch_size=self.batch_size,
+            state=state,
+            observation=self.observations[state],
+            step_count=step_count,
+            **extra,
+            batch_size=self.batch_size,
         )
 
     _supports_set_state = True
 
-    def _reset(self, tensordict: TensorDictBase | None = None, set_state: bool = False,
-               **kwargs) -> TensorDictBase:
+    def _reset(
+        self, tensordict: TensorDictBase | None = None, set_state: bool = False, **kwargs
+    ) -> TensorDictBase:
         """Fresh starts for every copy (TorchRL merges them where ``_reset`` is set).
 
         ``reset(TensorDict(state=...), set_state=True)`` starts the copies in given states.
         """
-        if set_state and tensordict is not None and "state" in tensordict.keys():
+        if set_state and tensordict is not None and "state" in tensordict:
             state = tensordict.get("state").long().reshape(self.batch_size)
             if int(state.min()) < 0 or int(state.max()) >= self.mdp.num_states:
                 raise ConfigError(f"state must be in 0..{self.mdp.num_states - 1}")
@@ -81,8 +91,9 @@ class FiniteMDPEnv(EnvBase):
             state = self.start_states[draw]
         step_count = torch.zeros(self.batch_size + (1,), dtype=torch.long)
         done = self.mdp.terminal[state].unsqueeze(-1)
-        return self._observe(state, step_count, done=done, terminated=done.clone(),
-                             truncated=torch.zeros_like(done))
+        return self._observe(
+            state, step_count, done=done, terminated=done.clone(), truncated=torch.zeros_like(done)
+        )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         state = tensordict.get("state")
@@ -94,5 +105,11 @@ class FiniteMDPEnv(EnvBase):
         truncated = torch.zeros_like(terminated)
         if self.max_steps is not None:
             truncated = (step_count >= self.max_steps) & ~terminated
-        return self._observe(next_state, step_count, reward=reward.float().unsqueeze(-1),
-                             done=terminated | truncated, terminated=terminated, truncated=truncated)
+        return self._observe(
+            next_state,
+            step_count,
+            reward=reward.float().unsqueeze(-1),
+            done=terminated | truncated,
+            terminated=terminated,
+            truncated=truncated,
+        )

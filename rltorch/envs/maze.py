@@ -27,11 +27,15 @@ ACTION_NAMES = ("N", "E", "S", "W")
 LAYOUTS = ("empty", "wall")
 
 
-def layout_grid(layout: str | Sequence[str] = "empty", size: int = 51) -> tuple[torch.Tensor, tuple[int, int]]:
+def layout_grid(
+    layout: str | Sequence[str] = "empty", size: int = 51
+) -> tuple[torch.Tensor, tuple[int, int]]:
     """(free[x, y] bool grid, goal (x, y)) of a named or ASCII layout."""
     if isinstance(layout, str):
         if layout not in LAYOUTS:
-            raise ConfigError(f"maze layout {layout!r} is unknown; allowed: {list(LAYOUTS)} or a list of strings")
+            raise ConfigError(
+                f"maze layout {layout!r} is unknown; allowed: {list(LAYOUTS)} or a list of strings"
+            )
         if size < 5:
             raise ConfigError(f"maze size must be >= 5, got {size}")
         free = torch.ones(size, size, dtype=torch.bool)
@@ -46,8 +50,9 @@ def layout_grid(layout: str | Sequence[str] = "empty", size: int = 51) -> tuple[
     goals = [(x, len(rows) - 1 - y) for y, r in enumerate(rows) for x, c in enumerate(r) if c == "G"]
     if len(goals) != 1:
         raise ConfigError(f"a custom maze layout needs exactly one 'G', found {len(goals)}")
-    free = torch.tensor([[rows[len(rows) - 1 - y][x] != "#" for y in range(len(rows))]
-                         for x in range(len(rows[0]))])
+    free = torch.tensor(
+        [[rows[len(rows) - 1 - y][x] != "#" for y in range(len(rows))] for x in range(len(rows[0]))]
+    )
     return free, goals[0]
 
 
@@ -59,7 +64,9 @@ def maze_mdp(layout: str | Sequence[str] = "empty", size: int = 51) -> tuple[Fin
     index = torch.full((width, height), -1, dtype=torch.long)
     index[cells[:, 0], cells[:, 1]] = torch.arange(len(cells))
     target = cells.unsqueeze(1) + MOVES
-    inside = (target[..., 0] >= 0) & (target[..., 0] < width) & (target[..., 1] >= 0) & (target[..., 1] < height)
+    inside = (
+        (target[..., 0] >= 0) & (target[..., 0] < width) & (target[..., 1] >= 0) & (target[..., 1] < height)
+    )
     clipped = torch.stack([target[..., 0].clamp(0, width - 1), target[..., 1].clamp(0, height - 1)], -1)
     blocked = ~inside | ~free[clipped[..., 0], clipped[..., 1]]
     here = torch.arange(len(cells)).unsqueeze(-1).expand(-1, 4)
@@ -78,9 +85,16 @@ def maze_tile_bounds(size: int = 51) -> tuple[list[float], list[float]]:
 class MazeEnv(FiniteMDPEnv):
     """Batched grid maze; ``observation`` is (x, y) as floats."""
 
-    def __init__(self, layout: str | Sequence[str] = "empty", size: int = 51, batch_size=(),
-                 max_steps: int | None = 1000, seed=None):
+    def __init__(
+        self,
+        layout: str | Sequence[str] = "empty",
+        size: int = 51,
+        batch_size=(),
+        max_steps: int | None = 1000,
+        seed=None,
+    ):
         mdp, cells = maze_mdp(layout, size)
         self.cells = cells
-        super().__init__(mdp, observations=cells.float(), batch_size=batch_size,
-                         max_steps=max_steps, seed=seed)
+        super().__init__(
+            mdp, observations=cells.float(), batch_size=batch_size, max_steps=max_steps, seed=seed
+        )

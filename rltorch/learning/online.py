@@ -46,16 +46,28 @@ class OnlineResult:
             return self.q_function(x).movedim(0, len(ensemble))
 
 
-def learn_online(env: FiniteMDPEnv, features: FeatureMap, *, gamma: float, alpha: float,
-                 num_steps: int, target: str = "q_learning", update: str = "standard",
-                 exploration: EpsilonSchedule | None = None, in_key: str = "state",
-                 theta0: torch.Tensor | None = None, seed: int = 0) -> OnlineResult:
+def learn_online(
+    env: FiniteMDPEnv,
+    features: FeatureMap,
+    *,
+    gamma: float,
+    alpha: float,
+    num_steps: int,
+    target: str = "q_learning",
+    update: str = "standard",
+    exploration: EpsilonSchedule | None = None,
+    in_key: str = "state",
+    theta0: torch.Tensor | None = None,
+    seed: int = 0,
+) -> OnlineResult:
     """Q-learning (``target='q_learning'``) or SARSA (``'sarsa'``) with E = env.batch_size learners."""
     check_positive(alpha, "alpha")
     check_discount(gamma)
     check_choice(update, "update", UPDATES)
     if len(env.batch_size) != 1:
-        raise ConfigError(f"learn_online needs a 1-D batch of env copies, got batch_size {tuple(env.batch_size)}")
+        raise ConfigError(
+            f"learn_online needs a 1-D batch of env copies, got batch_size {tuple(env.batch_size)}"
+        )
     if int(num_steps) < 1:
         raise ConfigError(f"num_steps must be >= 1, got {num_steps}")
     exploration = exploration or EpsilonSchedule("constant", 0.1)
@@ -64,8 +76,9 @@ def learn_online(env: FiniteMDPEnv, features: FeatureMap, *, gamma: float, alpha
     if theta0 is not None:
         q_function.set_theta(theta0.expand_as(q_function.theta))
     value_network = TensorDictModule(q_function, in_keys=[in_key], out_keys=["action_value"])
-    loss = ApproxQLoss(value_network, gamma=gamma, update=update, target=target, delay_value=False,
-                       reduction="sum")
+    loss = ApproxQLoss(
+        value_network, gamma=gamma, update=update, target=target, delay_value=False, reduction="sum"
+    )
     optimizer = torch.optim.SGD(loss.parameters(), lr=alpha)
     env.set_seed(seed)
     generator = torch.Generator().manual_seed(seed + AGENT_SEED_OFFSET)
@@ -106,11 +119,21 @@ class OnlineVIResult:
     diverged_at: torch.Tensor
 
 
-def online_value_iteration(mdp: FiniteMDP, features: torch.Tensor, *, gamma: float, alpha: float,
-                           num_steps: int, update: str = "standard",
-                           behaviour: torch.Tensor | None = None, runs: int = 1,
-                           theta0: float | torch.Tensor = 1.0, bound: float = 1e6,
-                           bootstrap_terminal: bool = True, seed: int = 0) -> OnlineVIResult:
+def online_value_iteration(
+    mdp: FiniteMDP,
+    features: torch.Tensor,
+    *,
+    gamma: float,
+    alpha: float,
+    num_steps: int,
+    update: str = "standard",
+    behaviour: torch.Tensor | None = None,
+    runs: int = 1,
+    theta0: float | torch.Tensor = 1.0,
+    bound: float = 1e6,
+    bootstrap_terminal: bool = True,
+    seed: int = 0,
+) -> OnlineVIResult:
     """Online value iteration with V(s) = phi(s)^T theta at the visited states (deck 001).
 
     At a visited nonterminal s: y = max_a sum_s' P(s, a, s') (R + gamma V(s')); at a terminal s the
@@ -124,11 +147,17 @@ def online_value_iteration(mdp: FiniteMDP, features: torch.Tensor, *, gamma: flo
     gamma = check_discount(gamma)
     check_choice(update, "update", UPDATES)
     if features.shape[0] != mdp.num_states:
-        raise ConfigError(f"features must have {mdp.num_states} rows (one per state), got {features.shape[0]}")
+        raise ConfigError(
+            f"features must have {mdp.num_states} rows (one per state), got {features.shape[0]}"
+        )
     if update == "averaging":
         features = features / features.sum(-1, keepdim=True).clamp_min(1e-30)
     behaviour = torch.full((mdp.num_actions,), 1.0 / mdp.num_actions) if behaviour is None else behaviour
-    if behaviour.shape != (mdp.num_actions,) or (behaviour < 0).any() or abs(float(behaviour.sum()) - 1) > 1e-6:
+    if (
+        behaviour.shape != (mdp.num_actions,)
+        or (behaviour < 0).any()
+        or abs(float(behaviour.sum()) - 1) > 1e-6
+    ):
         raise ConfigError(f"behaviour must be a distribution over the {mdp.num_actions} actions")
     generator = torch.Generator().manual_seed(seed)
     starts = torch.nonzero(mdp.nonterminal).squeeze(-1) if mdp.start_states is None else mdp.start_states

@@ -76,10 +76,20 @@ class ApproxQLoss(LossModule):
     value_network_params: TensorDictParams
     target_value_network_params: TensorDictParams
 
-    def __init__(self, value_network: TensorDictModule | LinearQ, *, gamma: float,
-                 update: str = "standard", target: str = "q_learning", delay_value: bool = True,
-                 double_q: bool = False, trunk: str = "standard", loss_function: str = "l2",
-                 reduction: str = "mean", in_key: NestedKey = "observation"):
+    def __init__(
+        self,
+        value_network: TensorDictModule | LinearQ,
+        *,
+        gamma: float,
+        update: str = "standard",
+        target: str = "q_learning",
+        delay_value: bool = True,
+        double_q: bool = False,
+        trunk: str = "standard",
+        loss_function: str = "l2",
+        reduction: str = "mean",
+        in_key: NestedKey = "observation",
+    ):
         super().__init__()
         check_choice(update, "update", UPDATES)
         check_choice(target, "target", TARGETS)
@@ -114,8 +124,13 @@ class ApproxQLoss(LossModule):
     @property
     def in_keys(self):
         keys = self.tensor_keys
-        return [keys.observation, keys.action, ("next", keys.reward), ("next", keys.terminated),
-                ("next", keys.observation)]
+        return [
+            keys.observation,
+            keys.action,
+            ("next", keys.reward),
+            ("next", keys.terminated),
+            ("next", keys.observation),
+        ]
 
     def _q_module(self) -> LinearQ:
         return self.value_network.module
@@ -131,8 +146,9 @@ class ApproxQLoss(LossModule):
                 with self.value_network_params.to_module(self.value_network):
                     select_q = module(next_obs)
             next_action = tensordict.get(("next", self.tensor_keys.action), None)
-            return bootstrap_value(next_q, self.target, next_action=next_action, epsilon=epsilon,
-                                   select_q=select_q)
+            return bootstrap_value(
+                next_q, self.target, next_action=next_action, epsilon=epsilon, select_q=select_q
+            )
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
@@ -144,8 +160,11 @@ class ApproxQLoss(LossModule):
         batch = tensordict.batch_size
         action = action.reshape(batch)
         reward, terminated = reward.reshape(batch), terminated.reshape(batch)
-        epsilon = tensordict.get("epsilon", torch.zeros(())).reshape(-1)[:1].squeeze() \
-            if self.target == "expected_sarsa" else 0.0
+        epsilon = (
+            tensordict.get("epsilon", torch.zeros(())).reshape(-1)[:1].squeeze()
+            if self.target == "expected_sarsa"
+            else 0.0
+        )
 
         next_value = self._next_value(tensordict.get(("next", keys.observation)), tensordict, epsilon)
         target = td_target(reward, next_value, terminated, self.gamma)

@@ -30,8 +30,13 @@ def averaging_loss(weights: torch.Tensor, theta_taken: torch.Tensor, target: tor
     return 0.5 * (weights * (target.detach().unsqueeze(-1) - theta_taken).pow(2)).sum(-1)
 
 
-def bootstrap_value(next_q: torch.Tensor, kind: str = "q_learning", next_action=None,
-                    epsilon: float | torch.Tensor = 0.0, select_q: torch.Tensor | None = None) -> torch.Tensor:
+def bootstrap_value(
+    next_q: torch.Tensor,
+    kind: str = "q_learning",
+    next_action=None,
+    epsilon: float | torch.Tensor = 0.0,
+    select_q: torch.Tensor | None = None,
+) -> torch.Tensor:
     """The successor value in y = r + gamma * value(x').
 
     ``q_learning``: max_u' Q(x', u') (deck 000 slide 24), or Q(x', argmax select_q) for double Q;
@@ -51,6 +56,8 @@ def bootstrap_value(next_q: torch.Tensor, kind: str = "q_learning", next_action=
     return next_q.max(-1).values
 
 
-def td_target(reward: torch.Tensor, next_value: torch.Tensor, terminated: torch.Tensor, gamma) -> torch.Tensor:
+def td_target(
+    reward: torch.Tensor, next_value: torch.Tensor, terminated: torch.Tensor, gamma
+) -> torch.Tensor:
     """y = r + gamma (1 - terminated) value(x'): terminal states accumulate nothing (deck 000 slide 12)."""
     return reward + gamma * (~terminated.bool()).to(reward.dtype) * next_value

@@ -8,5 +8,10 @@ from rltorch.planning.dp import (
     value_iteration,
 )
 
-__all__ = ["PlanningResult", "greedy_steps_to_goal", "q_iteration", "sample_based_q_iteration",
-           "value_iteration"]
+__all__ = [
+    "PlanningResult",
+    "greedy_steps_to_goal",
+    "q_iteration",
+    "sample_based_q_iteration",
+    "value_iteration",
+]

@@ -101,8 +101,15 @@ class _Monitor:
         return torch.where(finite, new, old)
 
 
-def q_iteration(mdp: FiniteMDP, gamma, *, tol: float = 1e-10, max_iterations: int = 100_000,
-                q0: torch.Tensor | None = None, bound: float = 1e12) -> PlanningResult:
+def q_iteration(
+    mdp: FiniteMDP,
+    gamma,
+    *,
+    tol: float = 1e-10,
+    max_iterations: int = 100_000,
+    q0: torch.Tensor | None = None,
+    bound: float = 1e12,
+) -> PlanningResult:
     """Q_{l+1}(x, u) = sum_x' P(x, u, x') (R(x, u, x') + gamma max_u' Q_l(x', u')).
 
     Deck 000 slide 22 (Q-iteration) and deck 001 (value iteration, stochastic transitions), for
@@ -117,8 +124,7 @@ def q_iteration(mdp: FiniteMDP, gamma, *, tol: float = 1e-10, max_iterations: in
         q = monitor.step(q, mdp.backup(q.max(-1).values, gamma), iteration, (-2, -1))
         if not monitor.active.any():
             break
-    return PlanningResult(q, q, monitor.iterations, monitor.converged, monitor.diverged,
-                          monitor.diverged_at)
+    return PlanningResult(q, q, monitor.iterations, monitor.converged, monitor.diverged, monitor.diverged_at)
 
 
 value_iteration = q_iteration
@@ -237,8 +243,11 @@ def sample_based_q_iteration(
     model = _SampleModel(mdp, features, sample_states, groups)
     batch = int(torch.Size(batch_shape).numel())
     gamma_flat = gamma.expand(batch_shape).reshape(batch)
-    theta = torch.zeros(batch_shape + (num_features, num_actions)) if theta0 is None \
+    theta = (
+        torch.zeros(batch_shape + (num_features, num_actions))
+        if theta0 is None
         else theta0.expand(batch_shape + (num_features, num_actions))
+    )
     theta = theta.reshape(batch, num_features, num_actions).permute(1, 2, 0).contiguous()
 
     def by_member(theta_nab):
@@ -274,15 +283,20 @@ def sample_based_q_iteration(
         history_iterations.append(iteration)
     theta_out = by_member(theta)
     return PlanningResult(
-        theta_out, features @ theta_out, monitor.iterations.reshape(batch_shape),
-        monitor.converged.reshape(batch_shape), monitor.diverged.reshape(batch_shape),
-        monitor.diverged_at.reshape(batch_shape), [h.reshape(batch_shape) for h in history],
+        theta_out,
+        features @ theta_out,
+        monitor.iterations.reshape(batch_shape),
+        monitor.converged.reshape(batch_shape),
+        monitor.diverged.reshape(batch_shape),
+        monitor.diverged_at.reshape(batch_shape),
+        [h.reshape(batch_shape) for h in history],
         history_iterations,
     )
 
 
-def greedy_steps_to_goal(mdp: FiniteMDP, q: torch.Tensor, max_steps: int = 1000,
-                         starts: torch.Tensor | None = None) -> torch.Tensor:
+def greedy_steps_to_goal(
+    mdp: FiniteMDP, q: torch.Tensor, max_steps: int = 1000, starts: torch.Tensor | None = None
+) -> torch.Tensor:
     """Steps the greedy policy needs from every start to a terminal state, capped at ``max_steps``.
 
     ``q`` is [..., S, A]; returns [..., n_starts] step counts (deck 001, "maze containing a wall":
