@@ -154,15 +154,17 @@ def maze(out: Path, quick: bool) -> None:
     )
 
     iterations = 4000 if quick else 16000
-    convergence = lectures.maze_convergence(0.95, iterations=iterations, record_every=100)
+    convergence = lectures.maze_convergence(1.0, iterations=iterations, record_every=50)
+    recorded = convergence["standard"][0]
+    shown = {50, 100, 200, 400, 800, 1600, 3200, 6400, 12800, recorded[-1]}
     rows = [
         [it, float(convergence["standard"][1][k]), float(convergence["averaging"][1][k])]
-        for k, it in enumerate(convergence["standard"][0])
-        if k % 10 == 0 or k == len(convergence["standard"][0]) - 1
+        for k, it in enumerate(recorded)
+        if it in shown
     ]
     section(
-        "Empty maze: error vs iterations, gamma = 0.95",
-        ["iteration", "standard", "averaging"],
+        "Empty maze: error vs iterations, gamma = 1",
+        ["iteration", "standard mean|V-V*|", "averaging mean|V-V*|"],
         rows,
         out,
         "maze_convergence",
@@ -226,7 +228,7 @@ def maze(out: Path, quick: bool) -> None:
         axes[2].plot(gammas[1:], steps[update], marker="o", label=f"{update} DP")
     axes[2].axhline(int(steps["optimal"]), color="k", ls=":", label="optimal")
     axes[0].set(xlabel="discount factor", ylabel="mean |V - V*|", title="Results in the empty maze")
-    axes[1].set(xlabel="number of iterations", ylabel="mean |V - V*|", title="Convergence (gamma = 0.95)")
+    axes[1].set(xlabel="number of iterations", ylabel="mean |V - V*|", title="Convergence in the empty maze (gamma = 1)")
     axes[2].set(xlabel="discount factor", ylabel="total number of steps", title="Results in the wall maze")
     for ax in axes:
         ax.legend()
