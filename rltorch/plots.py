@@ -18,7 +18,9 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 
-def state_grid(low, high, points: int | Sequence[int] = 61) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def state_grid(
+    low, high, points: int | Sequence[int] = 61
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """A grid over a 2-D box: (axis0 [P0], axis1 [P1], states [P1, P0, 2]) with axis0 varying along columns."""
     low = torch.as_tensor(low, dtype=torch.float32).reshape(-1)
     high = torch.as_tensor(high, dtype=torch.float32).reshape(-1)
@@ -31,13 +33,23 @@ def state_grid(low, high, points: int | Sequence[int] = 61) -> tuple[torch.Tenso
     return axis0, axis1, torch.stack([grid0, grid1], -1)
 
 
-def value_policy_figure(axis0, axis1, value, policy, *, names=("theta", "thetadot"),
-                        policy_label: str = "u", title: str | None = None):
+def value_policy_figure(
+    axis0,
+    axis1,
+    value,
+    policy,
+    *,
+    names=("theta", "thetadot"),
+    policy_label: str = "u",
+    title: str | None = None,
+):
     """Two heat maps side by side: V(x) = max_u Q(x, u) (critic) and the greedy action h(x) (actor)."""
     extent = [float(axis0[0]), float(axis0[-1]), float(axis1[0]), float(axis1[-1])]
     fig, (ax_v, ax_h) = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
-    for ax, data, label, cmap in ((ax_v, value, "max_u Q(x, u)", "viridis"),
-                                  (ax_h, policy, f"greedy {policy_label}", "coolwarm")):
+    for ax, data, label, cmap in (
+        (ax_v, value, "max_u Q(x, u)", "viridis"),
+        (ax_h, policy, f"greedy {policy_label}", "coolwarm"),
+    ):
         image = ax.imshow(np.asarray(data), origin="lower", aspect="auto", extent=extent, cmap=cmap)
         ax.set_xlabel(names[0])
         ax.set_ylabel(names[1])
@@ -48,8 +60,13 @@ def value_policy_figure(axis0, axis1, value, policy, *, names=("theta", "thetado
     return fig
 
 
-def learning_curve_figure(curves: dict[str, tuple[Sequence[float], Sequence[float]]], *,
-                          xlabel: str = "env steps", ylabel: str = "eval return", band: dict | None = None):
+def learning_curve_figure(
+    curves: dict[str, tuple[Sequence[float], Sequence[float]]],
+    *,
+    xlabel: str = "env steps",
+    ylabel: str = "eval return",
+    band: dict | None = None,
+):
     """Lines ``name -> (x, y)``; ``band`` optionally maps a name to (x, low, high) for a shaded interval."""
     fig, ax = plt.subplots(figsize=(6, 3.6), constrained_layout=True)
     for name, (x, y) in curves.items():
@@ -93,4 +110,3 @@ def pendulum_frames(theta, size: int = 64, upright_zero: bool = True) -> np.ndar
     frames[dist_bob < 0.12] = (80, 30, 30)
     frames[:, np.hypot(xx, yy) < 0.05] = (40, 40, 40)
     return frames.transpose(0, 3, 1, 2)
-

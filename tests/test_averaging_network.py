@@ -78,3 +78,39 @@ def test_averaging_head_never_leaves_its_bound(
         if updater is not None:
             updater.step()
         assert float(head[0].detach().abs().max()) <= bound
+
+
+def _final_theta(run_dir):
+    from rltorch.training.checkpoint import latest_checkpoint, load_checkpoint
+
+    state = load_checkpoint(latest_checkpoint(run_dir / "checkpoints"))
+    (theta,) = [v for k, v in state["loss"].items() if k.endswith("theta") and "target" not in k]
+    return theta
+
+
+def test_large_initial_parameters_diverge_the_standard_network_not_the_averaging_one(tmp_path):
+    """Same env, init theta_0 ~ U[-1000, 1000] and plain SGD with alpha = 1: only the standard run blows up."""
+    from rltorch.training import compose_config, train
+
+    common = [
+        "experiment=smoke",
+        "logger=quiet",
+        "algo.optimizer=sgd",
+        "algo.lr=1.0",
+        "algo.grad_clip=null",
+        "algo.reward_scale=1.0",
+        "approximator.init=uniform",
+        "approximator.init_low=-1000",
+        "approximator.init_high=1000",
+        "train.total_steps=1024",
+    ]
+    standard = train(compose_config([*common, "approximator=mlp"]), tmp_path / "standard")
+    averaging = train(
+        compose_config([*common, "approximator=averaging_mlp", "algo.update=averaging", "algo.trunk=frozen"]),
+        tmp_path / "averaging",
+    )
+    assert standard["diverged"] is True
+    assert averaging["diverged"] is False
+    r_max = 16.2736044  # Pendulum-v1: pi^2 + 0.1 * 8^2 + 0.001 * 2^2
+    bound = max(1000.0, r_max / (1 - 0.98))
+    assert float(_final_theta(tmp_path / "averaging").abs().max()) <= bound

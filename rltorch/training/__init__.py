@@ -45,5 +45,12 @@ def compose_config(overrides: Sequence[str] = (), *, return_hydra_config: bool =
         return compose("config", overrides=list(overrides), return_hydra_config=return_hydra_config)
 
 
-__all__ = ["CONFIG_DIR", "Config", "compose_config", "load_run_config", "register_configs",
-           "register_resolvers", "train"]
+__all__ = [
+    "CONFIG_DIR",
+    "Config",
+    "compose_config",
+    "load_run_config",
+    "register_configs",
+    "register_resolvers",
+    "train",
+]

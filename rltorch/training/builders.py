@@ -35,7 +35,10 @@ from rltorch.approximators import (
 from rltorch.envs import ENVIRONMENTS, make_env
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
 from rltorch.errors import ConfigError, check_choice, check_positive
+from rltorch.exploration import EpsilonSchedule
 from rltorch.objectives import ApproxQLoss
+from rltorch.objectives.approx_q import LOSS_FUNCTIONS, TRUNK_MODES
+from rltorch.objectives.functional import TARGETS, UPDATES
 from rltorch.plots import pendulum_frames
 from rltorch.training.exploration import EpsilonGreedy
 
@@ -116,8 +119,15 @@ def _render_pendulum(states: torch.Tensor) -> np.ndarray:
 def _pendulum_state(env_cls) -> StateSpace:
     low, high = env_cls.state_bounds
     from_observation = CosSinToAngle() if env_cls.obs_dim == 3 else nn.Identity()
-    return StateSpace(low, high, (0,), ("theta", "thetadot"), from_observation, env_cls.observation_from_state,
-                      _render_pendulum)
+    return StateSpace(
+        low,
+        high,
+        (0,),
+        ("theta", "thetadot"),
+        from_observation,
+        env_cls.observation_from_state,
+        _render_pendulum,
+    )
 
 
 STATE_SPACES: dict[str, Callable[[], StateSpace]] = {
@@ -136,8 +146,9 @@ def _accepts(factory, name: str) -> bool:
         return False
 
 
-def build_env(cfg_env, *, num_envs: int | None = None, seed: int | None = None,
-              device: str = "cpu") -> TransformedEnv:
+def build_env(
+    cfg_env, *, num_envs: int | None = None, seed: int | None = None, device: str = "cpu"
+) -> TransformedEnv:
     """The env of ``cfg.env`` with ``num_envs`` copies, its action an index into a grid of M actions."""
     if cfg_env.name not in ENVIRONMENTS:
         raise ConfigError(f"env.name={cfg_env.name!r} is unknown; available: {sorted(ENVIRONMENTS)}")
@@ -157,8 +168,10 @@ def build_env(cfg_env, *, num_envs: int | None = None, seed: int | None = None,
     except TypeError as error:
         raise ConfigError(f"env.kwargs={kwargs} do not fit env {cfg_env.name!r}: {error}") from None
     env = TransformedEnv(base)
-    if any(spec.dtype == torch.float64 for spec in base.full_observation_spec.values(True, True)) or \
-            base.full_reward_spec["reward"].dtype == torch.float64:
+    if (
+        any(spec.dtype == torch.float64 for spec in base.full_observation_spec.values(True, True))
+        or base.full_reward_spec["reward"].dtype == torch.float64
+    ):
         env.append_transform(DoubleToFloat())
     if step_limit is not None:
         env.append_transform(StepCounter(max_steps=step_limit))
@@ -186,8 +199,14 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
         num_states = base.mdp.num_states
         observations = base.observations
         pad = 0.5 * torch.ones(observations.shape[-1])
-        state = StateSpace(observations.min(0).values - pad, observations.max(0).values + pad, (),
-                           tuple(f"x{i}" for i in range(observations.shape[-1])), nn.Identity(), None)
+        state = StateSpace(
+            observations.min(0).values - pad,
+            observations.max(0).values + pad,
+            (),
+            tuple(f"x{i}" for i in range(observations.shape[-1])),
+            nn.Identity(),
+            None,
+        )
     max_steps = cfg_env.max_steps or getattr(base, "max_steps", None)
     if max_steps is None and cfg_env.name == "gym_pendulum":
         max_steps = 200
@@ -205,13 +224,24 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
 
 
 def _head(cfg, features: FeatureMap, num_actions: int) -> LinearQ:
-    return LinearQ(features, num_actions, init=cfg.init, init_low=cfg.init_low, init_high=cfg.init_high,
-                   init_std=cfg.init_std)
+    return LinearQ(
+        features,
+        num_actions,
+        init=cfg.init,
+        init_low=cfg.init_low,
+        init_high=cfg.init_high,
+        init_std=cfg.init_std,
+    )
 
 
 def _mlp_features(cfg, info: EnvInfo, output: str | None = None, temperature: float = 1.0) -> FeatureMap:
-    trunk = MLPFeatures(info.observation_dim, hidden=list(cfg.hidden), activation=cfg.activation,
-                        output=output, temperature=temperature)
+    trunk = MLPFeatures(
+        info.observation_dim,
+        hidden=list(cfg.hidden),
+        activation=cfg.activation,
+        output=output,
+        temperature=temperature,
+    )
     if info.observation_low is None or not torch.isfinite(info.observation_high - info.observation_low).all():
         return trunk
     return OnInput(trunk, ScaleToUnitBox(info.observation_low, info.observation_high), info.observation_dim)
@@ -232,7 +262,9 @@ def _per_dim(values, dims: int, key: str) -> list[int]:
     if len(values) == 1:
         values = values * dims
     if len(values) != dims:
-        raise ConfigError(f"approximator.{key} needs 1 or {dims} entries (one per state dimension), got {values}")
+        raise ConfigError(
+            f"approximator.{key} needs 1 or {dims} entries (one per state dimension), got {values}"
+        )
     return values
 
 
@@ -250,20 +282,31 @@ def _rbf(cfg, info):
     def make(space):
         dims = space.low.numel()
         width = None if cfg.width is None else check_positive(cfg.width, "approximator.width")
-        return RBFGrid(space.low, space.high, _per_dim(cfg.num_centers, dims, "num_centers"), width=width,
-                       periodic=space.periodic, normalized=cfg.normalized)
+        return RBFGrid(
+            space.low,
+            space.high,
+            _per_dim(cfg.num_centers, dims, "num_centers"),
+            width=width,
+            periodic=space.periodic,
+            normalized=cfg.normalized,
+        )
+
     return _head(cfg, _state_features(make, info, "rbf"), info.num_actions), "observation"
 
 
 def _fuzzy(cfg, info):
     def make(space):
         return FuzzyGrid(space.low, space.high, _per_dim(cfg.num_points, space.low.numel(), "num_points"))
+
     return _head(cfg, _state_features(make, info, "fuzzy"), info.num_actions), "observation"
 
 
 def _cmac(cfg, info):
     def make(space):
-        return TileCoding(space.low, space.high, _per_dim(cfg.tiles, space.low.numel(), "tiles"), int(cfg.tilings))
+        return TileCoding(
+            space.low, space.high, _per_dim(cfg.tiles, space.low.numel(), "tiles"), int(cfg.tilings)
+        )
+
     return _head(cfg, _state_features(make, info, "cmac"), info.num_actions), "observation"
 
 
@@ -298,8 +341,13 @@ def build_greedy_policy(value_network: TensorDictModule) -> TensorDictSequential
 
 
 def build_exploration(cfg_exploration, num_actions: int) -> EpsilonGreedy:
-    return EpsilonGreedy(num_actions, schedule=cfg_exploration.schedule, start=cfg_exploration.start,
-                         end=cfg_exploration.end, steps=cfg_exploration.steps)
+    schedule = EpsilonSchedule(
+        cfg_exploration.schedule,
+        float(cfg_exploration.start),
+        float(cfg_exploration.end),
+        int(cfg_exploration.steps),
+    )
+    return EpsilonGreedy(num_actions, schedule)
 
 
 TARGET_UPDATES = ("hard", "soft", "none")
@@ -309,7 +357,14 @@ SAMPLERS = ("uniform", "prioritized")
 
 def build_loss(cfg_algo, value_network: TensorDictModule) -> ApproxQLoss:
     check_choice(cfg_algo.name, "algo.name", ("approx_q",))
+    check_choice(cfg_algo["update"], "algo.update", UPDATES)
+    check_choice(cfg_algo.target, "algo.target", TARGETS)
+    check_choice(cfg_algo.trunk, "algo.trunk", TRUNK_MODES)
+    check_choice(cfg_algo.loss_function, "algo.loss_function", LOSS_FUNCTIONS)
     check_choice(cfg_algo.target_update, "algo.target_update", TARGET_UPDATES)
+    check_choice(cfg_algo.reduction, "algo.reduction", ("mean", "sum"))
+    if cfg_algo.double_q and cfg_algo.target_update == "none":
+        raise ConfigError("algo.double_q=true needs a target network: algo.target_update=hard or soft")
     return ApproxQLoss(
         value_network,
         gamma=cfg_algo.gamma,
@@ -319,6 +374,7 @@ def build_loss(cfg_algo, value_network: TensorDictModule) -> ApproxQLoss:
         double_q=cfg_algo.double_q,
         trunk=cfg_algo.trunk,
         loss_function=cfg_algo.loss_function,
+        reduction=cfg_algo.reduction,
     )
 
 
@@ -337,13 +393,59 @@ def build_target_updater(cfg_algo, loss: ApproxQLoss) -> HardUpdate | SoftUpdate
     return None
 
 
-def build_optimizer(cfg_algo, loss: ApproxQLoss) -> torch.optim.Optimizer:
+class HeadTrunkOptimizer:
+    """Two optimizers stepped as one: one for the head theta, one for the trunk (``algo.head_*``).
+
+    The averaging rule needs plain SGD on the head (Adam's per-coordinate scaling breaks the
+    convex-combination step theta <- theta + alpha w (y - theta)), while the trunk trains best with
+    Adam. Exposes the ``Optimizer`` methods the loop and checkpoints use.
+    """
+
+    def __init__(self, head: torch.optim.Optimizer, trunk: torch.optim.Optimizer | None):
+        self.optimizers = [head] if trunk is None else [head, trunk]
+
+    @property
+    def param_groups(self) -> list[dict]:
+        return [group for optimizer in self.optimizers for group in optimizer.param_groups]
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        for optimizer in self.optimizers:
+            optimizer.zero_grad(set_to_none=set_to_none)
+
+    def step(self) -> None:
+        for optimizer in self.optimizers:
+            optimizer.step()
+
+    def state_dict(self) -> dict:
+        return {"optimizers": [optimizer.state_dict() for optimizer in self.optimizers]}
+
+    def load_state_dict(self, state: dict) -> None:
+        for optimizer, optimizer_state in zip(self.optimizers, state["optimizers"], strict=True):
+            optimizer.load_state_dict(optimizer_state)
+
+
+def _make_optimizer(name: str, parameters, lr: float) -> torch.optim.Optimizer:
+    return torch.optim.Adam(parameters, lr=lr) if name == "adam" else torch.optim.SGD(parameters, lr=lr)
+
+
+def build_optimizer(cfg_algo, loss: ApproxQLoss) -> torch.optim.Optimizer | HeadTrunkOptimizer:
+    """One ``algo.optimizer`` at ``algo.lr``; with ``algo.head_optimizer`` / ``algo.head_lr`` set, the
+    head theta gets its own optimizer and learning rate (:class:`HeadTrunkOptimizer`)."""
     check_choice(cfg_algo.optimizer, "algo.optimizer", OPTIMIZERS)
     lr = check_positive(cfg_algo.lr, "algo.lr")
-    parameters = list(loss.parameters())
-    if cfg_algo.optimizer == "adam":
-        return torch.optim.Adam(parameters, lr=lr)
-    return torch.optim.SGD(parameters, lr=lr)
+    head_name, head_lr = cfg_algo.get("head_optimizer"), cfg_algo.get("head_lr")
+    if head_name is None and head_lr is None:
+        return _make_optimizer(cfg_algo.optimizer, list(loss.parameters()), lr)
+    head_name = cfg_algo.optimizer if head_name is None else head_name
+    check_choice(head_name, "algo.head_optimizer", OPTIMIZERS)
+    head_lr = lr if head_lr is None else check_positive(head_lr, "algo.head_lr")
+    head, trunk = [], []
+    for name, parameter in loss.named_parameters():
+        (trunk if "features" in name.split(".") else head).append(parameter)
+    return HeadTrunkOptimizer(
+        _make_optimizer(head_name, head, head_lr),
+        _make_optimizer(cfg_algo.optimizer, trunk, lr) if trunk else None,
+    )
 
 
 def build_replay_buffer(cfg_algo, device: str = "cpu") -> ReplayBuffer:
@@ -358,8 +460,11 @@ def build_replay_buffer(cfg_algo, device: str = "cpu") -> ReplayBuffer:
         raise ConfigError(
             f"algo.buffer_size ({cfg_algo.buffer_size}) must be >= algo.batch_size ({cfg_algo.batch_size}) >= 1"
         )
-    return ReplayBuffer(storage=LazyTensorStorage(int(cfg_algo.buffer_size), device=device),
-                        sampler=RandomSampler(), batch_size=int(cfg_algo.batch_size))
+    return ReplayBuffer(
+        storage=LazyTensorStorage(int(cfg_algo.buffer_size), device=device),
+        sampler=RandomSampler(),
+        batch_size=int(cfg_algo.batch_size),
+    )
 
 
 def parameter_norm(module: nn.Module) -> float:
@@ -369,7 +474,20 @@ def parameter_norm(module: nn.Module) -> float:
 
 
 __all__ = [
-    "APPROXIMATORS", "EnvInfo", "OnInput", "STATE_SPACES", "StateSpace", "build_env", "build_exploration",
-    "build_greedy_policy", "build_loss", "build_optimizer", "build_replay_buffer", "build_target_updater",
-    "build_value_network", "env_info", "parameter_norm",
+    "APPROXIMATORS",
+    "EnvInfo",
+    "HeadTrunkOptimizer",
+    "OnInput",
+    "STATE_SPACES",
+    "StateSpace",
+    "build_env",
+    "build_exploration",
+    "build_greedy_policy",
+    "build_loss",
+    "build_optimizer",
+    "build_replay_buffer",
+    "build_target_updater",
+    "build_value_network",
+    "env_info",
+    "parameter_norm",
 ]

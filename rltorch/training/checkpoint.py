@@ -74,9 +74,13 @@ def load_checkpoint(path: Path) -> dict:
             f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
         ) from None
     if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise ConfigError(f"checkpoint {path} is not an rltorch training checkpoint (no format tag {FORMAT!r})")
+        raise ConfigError(
+            f"checkpoint {path} is not an rltorch training checkpoint (no format tag {FORMAT!r})"
+        )
     if state.get("version") != VERSION:
-        raise ConfigError(f"checkpoint {path} has version {state.get('version')!r}; this rltorch reads {VERSION}")
+        raise ConfigError(
+            f"checkpoint {path} has version {state.get('version')!r}; this rltorch reads {VERSION}"
+        )
     return state
 
 

@@ -1,7 +1,7 @@
 """Typed configs of the training app: every key is declared (and documented) once, here.
 
 ``register_configs()`` stores the schemas in Hydra's ConfigStore; the YAML files under ``conf/``
-extend them (``defaults: [<schema name>]``), so an unknown key, a wrong type or a missing value
+extend them (``defaults: [/schema/<group>/<name>@_here_]``), so an unknown key, a wrong type or a missing value
 fails at composition with Hydra's one-line error naming the key. ``train()`` accepts any
 OmegaConf node of this shape (a composed Hydra config or ``OmegaConf.structured(Config)``).
 
@@ -20,19 +20,19 @@ from omegaconf import MISSING
 
 @dataclass
 class EnvConfig:
-    name: str = "pendulum"  # a registered env, rltorch.envs.ENVIRONMENTS (pendulum, gym_pendulum, dc_motor_pendulum, ...)
-    num_envs: int = 16  # copies stepped together by the collector (batch_size of a torch env, num_envs of a gym one)
+    name: str = "pendulum"  # a registered env: rltorch.envs.ENVIRONMENTS (pendulum, gym_pendulum, ...)
+    num_envs: int = 16  # copies stepped together (batch_size of a torch env, num_envs of a gym one)
     max_steps: int | None = None  # episode length (truncation); null keeps the env's default
-    num_actions: int = 5  # discrete actions per action dimension on a continuous env (grid incl. bounds, slide 37)
-    kwargs: dict[str, Any] = field(default_factory=dict)  # extra constructor arguments of the env (e.g. random_start)
+    num_actions: int = 5  # discrete actions per action dimension (grid incl. the bounds, slide 37)
+    kwargs: dict[str, Any] = field(default_factory=dict)  # extra env constructor arguments
 
 
 @dataclass
 class ExplorationConfig:
-    schedule: str = "linear"  # constant | linear | exponential | glie (rltorch.training.exploration)
+    schedule: str = "linear"  # constant | linear | exponential | glie (formulas: rltorch.exploration)
     start: float = 1.0  # eps_0
-    end: float = 0.05  # eps_inf: the floor of linear / exponential / glie
-    steps: int = 3_000  # env steps S: linear reaches `end` at S; exponential time constant; glie decay
+    end: float = 0.05  # the final eps of linear and the floor of exponential (glie has no floor)
+    steps: int = 3_000  # env steps S: linear reaches `end` at S, exponential at S; glie eps_0 / (1 + k / S)
 
 
 @dataclass
@@ -40,22 +40,25 @@ class ApproxQConfig:
     """Approximate Q-learning with experience replay (deck 000 slides 36-45)."""
 
     name: str = "approx_q"  # the algorithm; approx_q is the only one for now
-    update: str = "standard"  # standard (gradient rule, slide 41) | averaging (deck 001; needs normalized features)
+    update: str = "standard"  # standard (gradient rule, slide 41) | averaging (deck 001, normalized phi)
     target: str = "q_learning"  # q_learning (max_u') | sarsa (u' ~ behaviour policy) | expected_sarsa
     gamma: float = 0.98  # discount factor
-    reward_scale: float = 0.1  # rewards are multiplied by this before learning (Q in scaled units; greedy policy unchanged)
+    reward_scale: float = 0.1  # learn on r * reward_scale (Q in scaled units; greedy policy unchanged)
     lr: float = 2e-3  # learning rate alpha
     optimizer: str = "adam"  # adam | sgd
+    head_optimizer: str | None = None  # optimizer of the head theta: adam | sgd; null = algo.optimizer
+    head_lr: float | None = None  # learning rate of the head theta; null = algo.lr (trunk keeps algo.lr)
     batch_size: int = 256  # transitions per update
     buffer_size: int = 100_000  # replay buffer capacity (transitions; oldest overwritten)
     sampler: str = "uniform"  # uniform (RandomSampler); prioritized is unavailable on this torchrl build
     learning_starts: int = 1_000  # env steps of uniformly random actions before the first update
     updates_per_step: float = 0.25  # gradient updates per env step (fractions accumulate across batches)
     frames_per_batch: int = 128  # env steps per collector batch (over all copies) between update rounds
-    target_update: str = "soft"  # hard (copy every target_period updates) | soft (Polyak, tau) | none (no target net)
+    target_update: str = "soft"  # hard (copy every target_period updates) | soft (Polyak, tau) | none
     target_period: int = 500  # updates between hard target copies
     tau: float = 0.01  # Polyak factor: theta_target <- (1 - tau) theta_target + tau theta
     double_q: bool = False  # double Q-learning: argmax by the online net, value by the target net
+    reduction: str = "mean"  # loss over the batch: mean | sum (sum + sgd: each sample steps theta by lr * w_i (y - theta))
     loss_function: str = "l2"  # l2 (the deck's rule) | smooth_l1 (Huber, standard update only)
     trunk: str = "standard"  # learned trunk under update=averaging: frozen | averaging | standard
     grad_clip: float | None = 10.0  # max global gradient norm; null disables clipping
@@ -131,7 +134,7 @@ class LoggerConfig:
     tensorboard: bool = True  # write TensorBoard event files into <run_dir>/tensorboard
     scalars_every: int = 1_000  # env steps between scalar logs (losses, TD error, Q, norms, rates)
     histograms_every: int = 10_000  # env steps between parameter histograms; 0 disables
-    surfaces_every: int = 10_000  # env steps between value / policy surface images (2-D state envs); 0 disables
+    surfaces_every: int = 10_000  # env steps between value / policy surface images; 0 disables
     video: bool = True  # video of one evaluation episode at the end (envs with a renderer)
     video_every: int = 0  # env steps between evaluation videos during training; 0 = only at the end
     progress: bool | None = None  # progress bar; null = only when stdout is a terminal
@@ -139,7 +142,7 @@ class LoggerConfig:
 
 @dataclass
 class CheckpointConfig:
-    every: int = 10_000  # env steps between checkpoints (one is always written at the end); 0 = only at the end
+    every: int = 10_000  # env steps between checkpoints (one is always written at the end)
     keep: int = 2  # newest checkpoints kept on disk
 
 
@@ -183,12 +186,12 @@ APPROXIMATOR_SCHEMAS: dict[str, type[ApproximatorConfig]] = {
 
 
 def register_configs() -> None:
-    """Store the schemas: ``base_config``, ``env/base_env``, ``algo/base_approx_q``,
-    ``approximator/base_<name>``, ``logger/base_logger``."""
+    """Store the schemas: ``base_config`` and ``schema/<group>/<name>`` (YAML options extend them
+    with ``defaults: [/schema/<group>/<name>@_here_]``)."""
     store = ConfigStore.instance()
     store.store(name="base_config", node=Config)
-    store.store(group="env", name="base_env", node=EnvConfig)
-    store.store(group="algo", name="base_approx_q", node=ApproxQConfig)
-    store.store(group="logger", name="base_logger", node=LoggerConfig)
+    store.store(group="schema/env", name="env", node=EnvConfig)
+    store.store(group="schema/algo", name="approx_q", node=ApproxQConfig)
+    store.store(group="schema/logger", name="logger", node=LoggerConfig)
     for name, schema in APPROXIMATOR_SCHEMAS.items():
-        store.store(group="approximator", name=f"base_{name}", node=schema)
+        store.store(group="schema/approximator", name=name, node=schema)

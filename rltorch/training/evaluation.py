@@ -40,8 +40,9 @@ class EvalResult:
 
 
 @torch.no_grad()
-def evaluate(env: EnvBase, policy, *, max_steps: int, seed: int | None = None,
-             keep_observations: bool = False) -> EvalResult:
+def evaluate(
+    env: EnvBase, policy, *, max_steps: int, seed: int | None = None, keep_observations: bool = False
+) -> EvalResult:
     """Runs ``env.batch_size[0]`` greedy episodes of at most ``max_steps`` steps in parallel."""
     start = time.perf_counter()
     if seed is not None:

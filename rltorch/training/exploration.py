@@ -1,42 +1,23 @@
-"""Epsilon-greedy exploration with a schedule over env steps (deck 000 slide 42).
+"""Epsilon-greedy exploration as a TorchRL policy module (deck 000 slide 42).
 
 With probability eps_k the action is drawn uniformly from the M discrete actions, otherwise it
-is the greedy argmax_u Q(x, u) that ``QValueModule`` wrote. k counts env steps; its value lives
-in a buffer, so it is part of ``state_dict()`` and a resumed run continues the same schedule.
-
-Schedules (``start`` = eps_0, ``end`` = eps_inf, ``steps`` = S):
-
-- ``constant``:    eps_k = eps_0
-- ``linear``:      eps_k = eps_0 + min(k / S, 1) (eps_inf - eps_0)
-- ``exponential``: eps_k = eps_inf + (eps_0 - eps_inf) exp(-k / S)
-- ``glie``:        eps_k = max(eps_0 / (1 + k / S), eps_inf) (greedy in the limit with infinite exploration)
+is the greedy argmax_u Q(x, u) that ``QValueModule`` wrote. eps_k follows one of the schedules
+of :class:`rltorch.exploration.EpsilonSchedule` (constant, linear, exponential, glie) over env
+steps k; k lives in a buffer, so it is part of ``state_dict()`` and a resumed run continues the
+same schedule.
 """
 
 from __future__ import annotations
-
-import math
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, exploration_type
 
-from rltorch.errors import ConfigError, check_probability
+from rltorch.errors import ConfigError
+from rltorch.exploration import SCHEDULES, EpsilonSchedule
 
-SCHEDULES = ("constant", "linear", "exponential", "glie")
-
-
-def epsilon_at(step: int, schedule: str, start: float, end: float, steps: int) -> float:
-    """eps_k of the schedule at env step k = ``step`` (see the module doc)."""
-    if schedule == "constant":
-        return start
-    if schedule == "linear":
-        return start + min(step / steps, 1.0) * (end - start)
-    if schedule == "exponential":
-        return end + (start - end) * math.exp(-step / steps)
-    if schedule == "glie":
-        return max(start / (1.0 + step / steps), end)
-    raise ConfigError(f"exploration.schedule={schedule!r} is not one of {list(SCHEDULES)}")
+__all__ = ["SCHEDULES", "EpsilonGreedy"]
 
 
 class EpsilonGreedy(TensorDictModuleBase):
@@ -47,18 +28,12 @@ class EpsilonGreedy(TensorDictModuleBase):
     the number of env steps taken to advance the schedule. Writes the current eps to ``epsilon``.
     """
 
-    def __init__(self, num_actions: int, *, schedule: str = "linear", start: float = 1.0,
-                 end: float = 0.05, steps: int = 10_000, action_key: str = "action"):
+    def __init__(self, num_actions: int, schedule: EpsilonSchedule, action_key: str = "action"):
         super().__init__()
-        if schedule not in SCHEDULES:
-            raise ConfigError(f"exploration.schedule={schedule!r} is not one of {list(SCHEDULES)}")
-        if int(steps) < 1:
-            raise ConfigError(f"exploration.steps must be >= 1, got {steps}")
+        if int(num_actions) < 1:
+            raise ConfigError(f"num_actions must be >= 1, got {num_actions}")
         self.num_actions = int(num_actions)
         self.schedule = schedule
-        self.start = check_probability(start, "exploration.start")
-        self.end = check_probability(end, "exploration.end")
-        self.steps = int(steps)
         self.action_key = action_key
         self.in_keys = [action_key]
         self.out_keys = [action_key, "epsilon"]
@@ -66,7 +41,7 @@ class EpsilonGreedy(TensorDictModuleBase):
 
     @property
     def epsilon(self) -> float:
-        return epsilon_at(int(self.env_steps), self.schedule, self.start, self.end, self.steps)
+        return float(self.schedule(int(self.env_steps)))
 
     def step(self, frames: int = 1) -> None:
         self.env_steps += int(frames)

@@ -14,6 +14,7 @@ Tags (x axis: env steps):
 from __future__ import annotations
 
 import logging
+import shutil
 import sys
 from pathlib import Path
 
@@ -47,22 +48,36 @@ def config_markdown(cfg) -> str:
 class RunLogger:
     """A ``SummaryWriter`` (or nothing, with ``tensorboard=False``) plus a tqdm progress bar."""
 
-    def __init__(self, run_dir: Path, *, tensorboard: bool, progress: bool | None, total_steps: int,
-                 initial_steps: int = 0):
+    def __init__(
+        self,
+        run_dir: Path,
+        *,
+        tensorboard: bool,
+        progress: bool | None,
+        total_steps: int,
+        initial_steps: int = 0,
+    ):
         self.writer = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self.writer = SummaryWriter(str(Path(run_dir) / "tensorboard"),
-                                        purge_step=initial_steps if initial_steps else None)
+            self.writer = SummaryWriter(
+                str(Path(run_dir) / "tensorboard"), purge_step=initial_steps if initial_steps else None
+            )
         if progress is None:
             progress = sys.stdout.isatty()
         self.bar = None
         if progress:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total_steps, initial=initial_steps, unit="step", dynamic_ncols=True,
-                            file=sys.stdout, smoothing=0.1)
+            self.bar = tqdm(
+                total=total_steps,
+                initial=initial_steps,
+                unit="step",
+                file=sys.stdout,
+                smoothing=0.1,
+                ncols=shutil.get_terminal_size((100, 24)).columns or 100,
+            )
         self.quiet = not progress
 
     def scalars(self, values: dict[str, float], step: int) -> None:
@@ -103,6 +118,12 @@ class RunLogger:
             self.bar.write(message)
         else:
             log.info(message)
+
+    def warn(self, message: str) -> None:
+        if self.bar is not None:
+            self.bar.write(message)
+        else:
+            log.error(message)
 
     def close(self) -> None:
         if self.bar is not None:

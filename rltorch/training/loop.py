@@ -23,7 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf.errors import OmegaConfBaseException
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
@@ -48,6 +49,13 @@ from rltorch.training.builders import (
     build_value_network,
     env_info,
     parameter_norm,
+)
+from rltorch.training.config import (
+    APPROXIMATOR_SCHEMAS,
+    ApproxQConfig,
+    Config,
+    EnvConfig,
+    LoggerConfig,
 )
 from rltorch.training.evaluation import EvalResult, evaluate
 from rltorch.training.exploration import EpsilonGreedy
@@ -89,14 +97,28 @@ def build_parts(cfg, *, env_seed: int) -> Parts:
     policy = TensorDictSequential(greedy_policy, exploration)
     loss = build_loss(cfg.algo, value_network)
     in_key = value_network.in_keys[0]
-    replay_keys = [in_key, "action", ("next", in_key), ("next", "reward"), ("next", "terminated"),
-                   ("next", "done")]
+    replay_keys = [
+        in_key,
+        "action",
+        ("next", in_key),
+        ("next", "reward"),
+        ("next", "terminated"),
+        ("next", "done"),
+    ]
     if cfg.algo.target == "sarsa":
         replay_keys.append(("next", "action"))
     return Parts(
-        env=env, eval_env=eval_env, info=info, value_network=value_network, greedy_policy=greedy_policy,
-        exploration=exploration, policy=policy, loss=loss, optimizer=build_optimizer(cfg.algo, loss),
-        target_updater=build_target_updater(cfg.algo, loss), replay_buffer=build_replay_buffer(cfg.algo, device),
+        env=env,
+        eval_env=eval_env,
+        info=info,
+        value_network=value_network,
+        greedy_policy=greedy_policy,
+        exploration=exploration,
+        policy=policy,
+        loss=loss,
+        optimizer=build_optimizer(cfg.algo, loss),
+        target_updater=build_target_updater(cfg.algo, loss),
+        replay_buffer=build_replay_buffer(cfg.algo, device),
         replay_keys=replay_keys,
     )
 
@@ -114,8 +136,15 @@ def _check_schedule(cfg) -> None:
         raise ConfigError(f"algo.updates_per_step must be a finite number >= 0, got {algo.updates_per_step}")
     if int(cfg.eval.episodes) < 1:
         raise ConfigError(f"eval.episodes must be >= 1, got {cfg.eval.episodes}")
-    for key in ("eval.every", "checkpoint.every", "logger.scalars_every", "logger.histograms_every",
-                "logger.surfaces_every", "logger.video_every", "algo.learning_starts"):
+    for key in (
+        "eval.every",
+        "checkpoint.every",
+        "logger.scalars_every",
+        "logger.histograms_every",
+        "logger.surfaces_every",
+        "logger.video_every",
+        "algo.learning_starts",
+    ):
         if int(OmegaConf.select(cfg, key)) < 0:
             raise ConfigError(f"{key} must be >= 0, got {OmegaConf.select(cfg, key)}")
 
@@ -162,8 +191,15 @@ class Counters:
 class Run:
     """One run's mutable state and the actions the loop takes on it."""
 
-    def __init__(self, cfg, run_dir: Path, parts: Parts, logger: RunLogger, counters: Counters,
-                 eval_history: list[dict]):
+    def __init__(
+        self,
+        cfg,
+        run_dir: Path,
+        parts: Parts,
+        logger: RunLogger,
+        counters: Counters,
+        eval_history: list[dict],
+    ):
         self.cfg, self.run_dir, self.parts, self.logger = cfg, run_dir, parts, logger
         self.counters = counters
         self.eval_history = eval_history
@@ -200,8 +236,10 @@ class Run:
             ended = done[..., t]
             if ended.any():
                 finished += self.episode_return[ended].tolist()
-                self.logger.scalars({"train/episode_length": float(self.episode_length[ended].float().mean())},
-                                    self.counters.env_steps)
+                self.logger.scalars(
+                    {"train/episode_length": float(self.episode_length[ended].float().mean())},
+                    self.counters.env_steps,
+                )
                 self.episode_return[ended] = 0.0
                 self.episode_length[ended] = 0
         self.counters.episodes += len(finished)
@@ -236,12 +274,18 @@ class Run:
                 grad_norm = torch.nn.utils.clip_grad_norm_(self.trainable, float(grad_clip))
             else:
                 grad_norm = torch.linalg.vector_norm(
-                    torch.stack([p.grad.norm() for p in self.trainable if p.grad is not None]))
+                    torch.stack([p.grad.norm() for p in self.trainable if p.grad is not None])
+                )
             parts.optimizer.step()
             if parts.target_updater is not None:
                 parts.target_updater.step()
-            stats = {**loss_terms, "td_error": out["td_error"], "q_mean": out["q_mean"],
-                     "target_mean": out["target_mean"], "grad_norm": grad_norm}
+            stats = {
+                **loss_terms,
+                "td_error": out["td_error"],
+                "q_mean": out["q_mean"],
+                "target_mean": out["target_mean"],
+                "grad_norm": grad_norm,
+            }
             for key, value in stats.items():
                 value = value.detach()
                 sums[key] = sums[key] + value if key in sums else value
@@ -257,8 +301,11 @@ class Run:
         if not bad and not all(torch.isfinite(p).all() for p in self.trainable):
             bad = ["parameters"]
         if bad:
-            self.diverged = {"env_steps": self.counters.env_steps, "updates": self.counters.updates,
-                             "reason": f"non-finite {', '.join(bad)}"}
+            self.diverged = {
+                "env_steps": self.counters.env_steps,
+                "updates": self.counters.updates,
+                "reason": f"non-finite {', '.join(bad)}",
+            }
 
     # -- logging --------------------------------------------------------------------------------
     def log_scalars(self) -> None:
@@ -288,7 +335,12 @@ class Run:
     def log_surfaces(self) -> None:
         info = self.parts.info
         space = info.state
-        if space is None or space.to_observation is None or space.low.numel() != 2 or info.action_values is None:
+        if (
+            space is None
+            or space.to_observation is None
+            or space.low.numel() != 2
+            or info.action_values is None
+        ):
             return
         axis0, axis1, states = state_grid(space.low, space.high, 61)
         with torch.no_grad():
@@ -296,35 +348,56 @@ class Run:
             q = self.parts.value_network.module(observations).cpu()
         value, greedy = q.max(-1)
         policy = info.action_values[greedy, 0]
-        figure = value_policy_figure(axis0, axis1, value, policy, names=space.names,
-                                     title=f"{info.name}, step {self.counters.env_steps}")
+        figure = value_policy_figure(
+            axis0,
+            axis1,
+            value,
+            policy,
+            names=space.names,
+            title=f"{info.name}, step {self.counters.env_steps}",
+        )
         self.logger.image("surfaces/value_policy", figure_to_array(figure), self.counters.env_steps)
 
     # -- evaluation -----------------------------------------------------------------------------
     def evaluate(self, *, video: bool = False) -> EvalResult:
         start = time.perf_counter()
         render = self.parts.info.state.render if self.parts.info.state is not None else None
-        result = evaluate(self.parts.eval_env, self.parts.greedy_policy, max_steps=self.parts.info.max_steps,
-                          seed=self.cfg.eval.seed, keep_observations=video and render is not None)
+        result = evaluate(
+            self.parts.eval_env,
+            self.parts.greedy_policy,
+            max_steps=self.parts.info.max_steps,
+            seed=self.cfg.eval.seed,
+            keep_observations=video and render is not None,
+        )
         step = self.counters.env_steps
-        self.logger.scalars({"eval/return_mean": result.return_mean, "eval/return_std": result.return_std,
-                             "eval/episode_length": float(result.lengths.float().mean())}, step)
+        self.logger.scalars(
+            {
+                "eval/return_mean": result.return_mean,
+                "eval/return_std": result.return_std,
+                "eval/episode_length": float(result.lengths.float().mean()),
+            },
+            step,
+        )
         if result.observations is not None:
             length = int(result.lengths[0])
             states = self.parts.info.state.from_observation(result.observations[0, :length].cpu())
             self.logger.video("eval/video", render(states), step)
         self.segment_eval_time += time.perf_counter() - start
         self.last_eval, self.last_eval_step = result, step
-        self.eval_history.append({
-            "env_steps": step,
-            "updates": self.counters.updates,
-            "wall_time_s": round(self.wall_time(), 3),
-            "train_wall_time_s": round(self.wall_time() - self.eval_time(), 3),
-            "return_mean": result.return_mean,
-            "return_std": result.return_std,
-        })
-        self.logger.note(f"step {step:>8d}  eval return {result.return_mean:9.2f} +- {result.return_std:7.2f}  "
-                         f"({result.episodes} episodes, {self.wall_time():6.1f} s)")
+        self.eval_history.append(
+            {
+                "env_steps": step,
+                "updates": self.counters.updates,
+                "wall_time_s": round(self.wall_time(), 3),
+                "train_wall_time_s": round(self.wall_time() - self.eval_time(), 3),
+                "return_mean": result.return_mean,
+                "return_std": result.return_std,
+            }
+        )
+        self.logger.note(
+            f"step {step:>8d}  eval return {result.return_mean:9.2f} +- {result.return_std:7.2f}  "
+            f"({result.episodes} episodes, {self.wall_time():6.1f} s)"
+        )
         return result
 
     # -- checkpoints ----------------------------------------------------------------------------
@@ -382,11 +455,28 @@ def _as_config(cfg) -> DictConfig:
 
 
 def load_run_config(run_dir: str | Path) -> DictConfig:
-    """The config a run directory was started with (``<run_dir>/config.yaml``)."""
+    """The config a run directory was started with (``<run_dir>/config.yaml``), typed by the schemas."""
     path = Path(run_dir) / CONFIG_FILE
     if not path.is_file():
         raise ConfigError(f"resume={str(run_dir)!r}: {path} does not exist (not an rltorch run directory)")
-    return OmegaConf.load(path)
+    loaded = OmegaConf.load(path)
+    name = OmegaConf.select(loaded, "approximator.name")
+    if name not in APPROXIMATOR_SCHEMAS:
+        raise ConfigError(
+            f"{path}: approximator.name={name!r} is unknown; available: {sorted(APPROXIMATOR_SCHEMAS)}"
+        )
+    schema = OmegaConf.structured(
+        Config(
+            env=EnvConfig(),
+            algo=ApproxQConfig(),
+            approximator=APPROXIMATOR_SCHEMAS[name](),
+            logger=LoggerConfig(),
+        )
+    )
+    try:
+        return OmegaConf.merge(schema, loaded)
+    except OmegaConfBaseException as error:
+        raise ConfigError(f"{path} does not fit the config schema: {str(error).splitlines()[0]}") from None
 
 
 def write_json_atomic(path: Path, payload: dict) -> None:
@@ -431,12 +521,19 @@ def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
     counters, eval_history = Counters(), []
     if state is not None:
         counters, eval_history = restore(parts, state, latest)
-    else:
-        OmegaConf.save(cfg, run_dir / CONFIG_FILE)
+    saved = cfg.copy()
+    with open_dict(saved):
+        saved.resume = None
+    OmegaConf.save(saved, run_dir / CONFIG_FILE)
     counters.segments += 1
 
-    logger = RunLogger(run_dir, tensorboard=cfg.logger.tensorboard, progress=cfg.logger.progress,
-                       total_steps=int(cfg.train.total_steps), initial_steps=counters.env_steps)
+    logger = RunLogger(
+        run_dir,
+        tensorboard=cfg.logger.tensorboard,
+        progress=cfg.logger.progress,
+        total_steps=int(cfg.train.total_steps),
+        initial_steps=counters.env_steps,
+    )
     if counters.env_steps == 0:
         logger.text("config", config_markdown(cfg))
     run = Run(cfg, run_dir, parts, logger, counters, eval_history)
@@ -454,9 +551,14 @@ def _loop(run: Run) -> dict:
     total_steps = int(cfg.train.total_steps)
     random_frames = max(int(algo.learning_starts) - counters.env_steps, 0)
     collector = Collector(
-        parts.env, parts.policy, frames_per_batch=int(algo.frames_per_batch), total_frames=-1,
-        init_random_frames=random_frames or None, exploration_type=ExplorationType.RANDOM,
+        parts.env,
+        parts.policy,
+        frames_per_batch=int(algo.frames_per_batch),
+        total_frames=-1,
+        init_random_frames=random_frames or None,
+        exploration_type=ExplorationType.RANDOM,
         device=cfg.train.device,
+        auto_register_policy_transforms=False,
     )
     stop_return = cfg.train.stop_return
     stopped_early = False
@@ -469,12 +571,16 @@ def _loop(run: Run) -> dict:
             run.record_episodes(batch)
             transitions = _set_replay_keys(batch, [k for k in parts.replay_keys if k != ("next", "action")])
             if float(algo.reward_scale) != 1.0:
-                transitions.set(("next", "reward"), transitions.get(("next", "reward")) * float(algo.reward_scale))
+                transitions.set(
+                    ("next", "reward"), transitions.get(("next", "reward")) * float(algo.reward_scale)
+                )
             if algo.target == "sarsa":
                 run.add_next_actions(transitions)
             parts.replay_buffer.extend(transitions)
 
-            if counters.env_steps >= int(algo.learning_starts) and len(parts.replay_buffer) >= int(algo.batch_size):
+            if counters.env_steps >= int(algo.learning_starts) and len(parts.replay_buffer) >= int(
+                algo.batch_size
+            ):
                 counters.update_credit += float(algo.updates_per_step) * frames
                 count = int(counters.update_credit)
                 counters.update_credit -= count
@@ -508,10 +614,11 @@ def _loop(run: Run) -> dict:
         collector.shutdown()
 
     if run.diverged is not None:
-        message = (f"diverged at env step {run.diverged['env_steps']} (update {run.diverged['updates']}): "
-                   f"{run.diverged['reason']}; stopping")
-        run.logger.note(message)
-        log.error(message)
+        message = (
+            f"diverged at env step {run.diverged['env_steps']} (update {run.diverged['updates']}): "
+            f"{run.diverged['reason']}; stopping"
+        )
+        run.logger.warn(message)
     final_checkpoint = None
     if run.last_eval is None or run.last_eval_step != counters.env_steps:
         run.evaluate(video=bool(cfg.logger.video))

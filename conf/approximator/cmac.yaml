@@ -1,0 +1,3 @@
+# CMAC: shifted tilings over (theta, thetadot).
+defaults:
+  - /schema/approximator/cmac@_here_

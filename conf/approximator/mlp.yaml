@@ -1,0 +1,3 @@
+# A feed-forward Q-network: LinearQ(MLPFeatures(...), M).
+defaults:
+  - /schema/approximator/mlp@_here_

@@ -1,0 +1,33 @@
+app_name: rltorch train
+
+header: |
+  ${hydra.help.app_name}: approximate Q-learning (and more to come) on the rltorch envs.
+  A run writes <run_dir>/{config.yaml, tensorboard/, checkpoints/, summary.json}; the last line
+  printed names the run directory.
+
+footer: |
+  Examples:
+    python scripts/train.py                                   # main job: MLP on the torch pendulum
+    python scripts/train.py env=gym_pendulum approximator=rbf algo.lr=0.05
+    python scripts/train.py experiment=pendulum_rbf           # a preset from conf/experiment/
+    python scripts/train.py resume=runs/2026-01-01/12-00-00-000000   # continue a killed run in place
+    python scripts/train.py resume=<run_dir> train.total_steps=60000  # ... and train it longer
+    python scripts/train.py -m seed=0,1,2                     # parallel seeds (joblib launcher)
+    python scripts/train.py -m hydra/launcher=slurm seed=0,1,2   # SLURM via submitit
+    python scripts/train.py --cfg job                         # print the composed config
+  Keys are documented in rltorch/training/config.py.
+  Powered by Hydra (https://hydra.cc); use --hydra-help for Hydra's own options.
+
+template: |
+  ${hydra.help.header}
+  == Configuration groups ==
+  Compose your configuration from those groups (group=option)
+
+  $APP_CONFIG_GROUPS
+
+  == Config ==
+  Override anything in the config (foo.bar=value)
+
+  $CONFIG
+
+  ${hydra.help.footer}

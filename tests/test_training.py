@@ -1,0 +1,355 @@
+"""The training app: learning, summaries, resume after SIGKILL, bad configs, divergence, launchers.
+
+In-process runs go through ``compose_config`` + ``train`` (the same config the script composes);
+the script itself runs in subprocesses where the process boundary matters (SIGKILL, exit codes,
+multirun). Every run is seeded and short.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ConfigAttributeError, ValidationError
+
+from rltorch.errors import ConfigError
+from rltorch.exploration import EpsilonSchedule
+from rltorch.training import checkpoint as ckpt
+from rltorch.training import compose_config, train
+from rltorch.training.builders import build_env, env_info
+from rltorch.training.exploration import EpsilonGreedy
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "scripts" / "train.py"
+QUIET = ["logger=quiet", "experiment=smoke"]
+SUMMARY_KEYS = {
+    "experiment",
+    "algo",
+    "env",
+    "seed",
+    "env_steps",
+    "updates",
+    "wall_time_s",
+    "train_wall_time_s",
+    "eval_wall_time_s",
+    "eval",
+    "eval_history",
+    "diverged",
+    "run_dir",
+}
+
+
+def run_script(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg"}
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+        env=env,
+    )
+
+
+def last_line(text: str) -> str:
+    return [line for line in text.splitlines() if line.strip()][-1]
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_default_pendulum_learns_well_above_random(tmp_path):
+    """The main job's algorithm: the greedy return climbs from about -1300 (random) past -300 in ~10 s."""
+    cfg = compose_config(
+        ["logger=quiet", "train.total_steps=12000", "train.stop_return=-250", "eval.every=1000"]
+    )
+    summary = train(cfg, tmp_path / "run")
+    first, best = (
+        summary["eval_history"][0]["return_mean"],
+        max(h["return_mean"] for h in summary["eval_history"]),
+    )
+    assert first < -900
+    assert best > -300
+    assert summary["eval"]["return_mean"] > -300
+    assert not summary["diverged"]
+
+
+def test_summary_and_run_directory(tmp_path):
+    cfg = compose_config(["experiment=smoke", "logger.progress=false"])
+    summary = train(cfg, tmp_path / "run")
+    assert set(summary) >= SUMMARY_KEYS
+    assert set(summary["eval"]) == {"return_mean", "return_std", "episodes"}
+    assert summary["eval"]["episodes"] == 4
+    assert summary["experiment"] == "smoke" and summary["env"] == "pendulum" and summary["algo"] == "approx_q"
+    assert summary["env_steps"] == 2048 and summary["updates"] > 0 and summary["diverged"] is False
+    assert summary["train_wall_time_s"] + summary["eval_wall_time_s"] == pytest.approx(
+        summary["wall_time_s"], abs=0.01
+    )
+    assert [h["env_steps"] for h in summary["eval_history"]] == [1024, 2048]
+    assert {"env_steps", "wall_time_s", "train_wall_time_s", "return_mean", "return_std"} <= set(
+        summary["eval_history"][0]
+    )
+    run_dir = Path(summary["run_dir"])
+    assert json.loads((run_dir / "summary.json").read_text()) == summary
+    assert (run_dir / "config.yaml").is_file()
+    assert list((run_dir / "tensorboard").glob("events.out.tfevents.*"))
+    assert [p.name for p in ckpt.list_checkpoints(run_dir / "checkpoints")] == [
+        "step_0000001536.pt",
+        "step_0000002048.pt",
+    ]
+    with pytest.raises(ConfigError, match="already holds a run"):
+        train(cfg, run_dir)
+
+
+def test_tensorboard_tags(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    cfg = compose_config(["experiment=smoke", "logger.progress=false"])
+    train(cfg, tmp_path / "run")
+    events = EventAccumulator(str(tmp_path / "run" / "tensorboard"), size_guidance={"images": 0})
+    events.Reload()
+    tags = events.Tags()
+    for tag in (
+        "train/episode_return",
+        "eval/return_mean",
+        "losses/loss_q",
+        "values/td_error",
+        "values/q_mean",
+        "diagnostics/param_norm",
+        "charts/epsilon",
+        "charts/env_steps_per_s",
+        "charts/updates_per_s",
+    ):
+        assert tag in tags["scalars"], tag
+    assert "surfaces/value_policy" in tags["images"] and "eval/video" in tags["images"]
+    assert any(t.startswith("params/") for t in tags["histograms"])
+    assert "config/text_summary" in tags["tensors"]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["approximator=rbf", "algo.lr=0.02"],
+        ["approximator=fuzzy", "algo.lr=0.02"],
+        ["approximator=cmac", "algo.lr=0.02", "algo.target_update=hard", "algo.double_q=true"],
+        ["approximator=averaging_mlp", "algo.update=averaging", "algo.trunk=frozen"],
+        [
+            "approximator=averaging_mlp",
+            "approximator.output=normalized_relu",
+            "algo.update=averaging",
+            "algo.trunk=averaging",
+        ],
+        ["env=gym_pendulum", "approximator=rbf", "algo.target=expected_sarsa"],
+        ["env=maze", "approximator=one_hot", "algo.target=sarsa", "algo.exploration.schedule=glie"],
+    ],
+)
+def test_every_approximator_runs_through_the_same_loop(tmp_path, overrides):
+    cfg = compose_config([*QUIET, *overrides, "train.total_steps=512", "eval.every=0"])
+    summary = train(cfg, tmp_path / "run")
+    assert summary["env_steps"] == 512 and summary["updates"] > 0
+    assert not summary["diverged"]
+    assert torch.isfinite(torch.tensor(summary["eval"]["return_mean"]))
+
+
+def test_exploration_schedule_is_checkpointed_state():
+    module = EpsilonGreedy(5, EpsilonSchedule("linear", 1.0, 0.1, 100))
+    module.step(50)
+    assert module.epsilon == pytest.approx(0.55)
+    restored = EpsilonGreedy(5, EpsilonSchedule("linear", 1.0, 0.1, 100))
+    restored.load_state_dict(module.state_dict())
+    assert restored.epsilon == pytest.approx(0.55)
+    glie = EpsilonGreedy(5, EpsilonSchedule("glie", 0.5, 0.0, 10))
+    glie.step(30)
+    assert glie.epsilon == pytest.approx(0.5 / 4)
+
+
+def test_batched_evaluation_runs_n_episodes_at_once():
+    from rltorch.training.builders import build_greedy_policy, build_value_network
+    from rltorch.training.evaluation import evaluate
+
+    cfg = compose_config(["logger=quiet"])
+    env = build_env(cfg.env, num_envs=6, seed=3)
+    info = env_info(cfg.env, env)
+    policy = build_greedy_policy(build_value_network(cfg.approximator, info))
+    first = evaluate(env, policy, max_steps=info.max_steps, seed=7)
+    again = evaluate(env, policy, max_steps=info.max_steps, seed=7)
+    assert first.episodes == 6 and (first.lengths == 200).all()
+    assert torch.equal(first.returns, again.returns)
+
+
+# --- bad input ----------------------------------------------------------------------------------
+
+
+def test_unknown_key_and_wrong_type_fail_at_composition():
+    with pytest.raises(ConfigCompositionException) as unknown:
+        compose_config(["algo.learning_rate=0.1"])
+    assert "algo.learning_rate" in str(unknown.value.__cause__ or unknown.value)
+    with pytest.raises(ConfigCompositionException) as wrong_type:
+        compose_config(["algo.lr=fast"])
+    cause = wrong_type.value.__cause__
+    assert isinstance(cause, ValidationError) and cause.full_key == "algo.lr"
+    with pytest.raises(ConfigCompositionException) as foreign:
+        compose_config(["approximator=rbf", "approximator.hidden=[8]"])
+    assert isinstance(foreign.value.__cause__, ConfigAttributeError)
+    assert foreign.value.__cause__.full_key == "approximator.hidden"
+
+
+def test_unknown_group_option_lists_the_available_ones():
+    with pytest.raises(Exception, match="Available options in 'env'") as error:
+        compose_config(["env=mountain_car"])
+    assert "gym_pendulum" in str(error.value)
+    with pytest.raises(Exception, match="Available options in 'approximator'"):
+        compose_config(["approximator=transformer"])
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (
+            "env.name=mountain_car",
+            r"env.name='mountain_car' is unknown; available: \[.*'gym_pendulum'.*'pendulum'",
+        ),
+        (
+            "approximator.name=transformer",
+            r"approximator.name='transformer' is unknown; available: \[.*'rbf'",
+        ),
+        ("algo.sampler=prioritized", "PrioritizedSampler needs its compiled extension"),
+        ("algo.update=bogus", r"algo.update='bogus' is not one of \['standard', 'averaging'\]"),
+        ("algo.frames_per_batch=100", "multiple of env.num_envs"),
+    ],
+)
+def test_bad_values_raise_one_clear_config_error(tmp_path, override, message):
+    cfg = compose_config([*QUIET, override])
+    with pytest.raises(ConfigError, match=message):
+        train(cfg, tmp_path / "run")
+
+
+def _run_with_checkpoint(tmp_path) -> Path:
+    cfg = compose_config([*QUIET, "train.total_steps=512", "eval.every=0", "checkpoint.every=256"])
+    run_dir = tmp_path / "run"
+    train(cfg, run_dir)
+    (run_dir / "summary.json").unlink()
+    return run_dir
+
+
+def test_truncated_or_foreign_checkpoint_is_a_clear_error(tmp_path):
+    run_dir = _run_with_checkpoint(tmp_path)
+    cfg = compose_config([*QUIET, "train.total_steps=1024"])
+    latest = ckpt.latest_checkpoint(run_dir / "checkpoints")
+    data = latest.read_bytes()
+    latest.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ConfigError, match=f"checkpoint {latest} is unreadable"):
+        train(cfg, run_dir, resume=True)
+    torch.save({"weights": torch.zeros(3)}, latest)
+    with pytest.raises(ConfigError, match="not an rltorch training checkpoint"):
+        train(cfg, run_dir, resume=True)
+    torch.save({"format": ckpt.FORMAT, "version": ckpt.VERSION, "evil": EpsilonSchedule()}, latest)
+    with pytest.raises(ConfigError, match="unreadable"):
+        train(cfg, run_dir, resume=True)
+
+
+# --- the script ---------------------------------------------------------------------------------
+
+
+def test_sigkill_mid_run_then_resume_finishes_the_same_run(tmp_path):
+    run_dir = tmp_path / "killed"
+    args = [*QUIET, "train.total_steps=40000", "checkpoint.every=512", f"hydra.run.dir={run_dir}"]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    process = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *args],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not ckpt.list_checkpoints(run_dir / "checkpoints"):
+            assert process.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
+            time.sleep(0.2)
+        time.sleep(0.5)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert not (run_dir / "summary.json").exists()
+    killed_at = int(
+        torch.load(ckpt.latest_checkpoint(run_dir / "checkpoints"), weights_only=True)["counters"][
+            "env_steps"
+        ]
+    )
+    assert 0 < killed_at < 3072
+
+    result = run_script(f"resume={run_dir}", "train.total_steps=3072")
+    assert result.returncode == 0, result.stderr
+    assert last_line(result.stdout) == f"run directory: {run_dir}"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["env_steps"] == 3072 and summary["segments"] == 2
+    assert summary["updates"] == ((3072 - 256) // 64 + 1) * 16  # 0.25 updates per step from step 256 on
+    steps = [h["env_steps"] for h in summary["eval_history"]]
+    assert steps == sorted(set(steps)) and steps[-1] == 3072
+
+
+def test_divergence_stops_cleanly_with_diverged_true(tmp_path):
+    run_dir = tmp_path / "diverged"
+    result = run_script(
+        *QUIET, "algo.lr=1e8", "algo.optimizer=sgd", "algo.grad_clip=null", f"hydra.run.dir={run_dir}"
+    )
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output
+    assert "Traceback" not in output
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["diverged"] is True
+    assert f"diverged at env step {summary['diverged_at']['env_steps']}" in output
+    assert last_line(result.stdout) == f"run directory: {run_dir}"
+
+
+def test_cli_bad_key_is_one_hydra_error_and_help_lists_groups():
+    result = run_script("algo.learning_rate=0.1")
+    assert result.returncode != 0
+    assert "algo.learning_rate" in result.stderr and "Traceback" not in result.stderr
+    helped = run_script("--help")
+    assert helped.returncode == 0
+    for group in ("env:", "algo:", "approximator:", "logger:", "experiment:"):
+        assert group in helped.stdout
+    assert "resume=" in helped.stdout
+
+
+def test_submitit_slurm_launcher_config_composes():
+    cfg = compose_config(["hydra/launcher=slurm", "seed=3"], return_hydra_config=True)
+    launcher = cfg.hydra.launcher
+    assert launcher._target_ == "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
+    assert launcher.timeout_min > 0 and launcher.cpus_per_task >= 1
+    default = compose_config([], return_hydra_config=True)
+    assert "JoblibLauncher" in default.hydra.launcher._target_
+
+
+def test_joblib_multirun_two_seeds(tmp_path):
+    sweep = tmp_path / "sweep"
+    result = run_script(
+        "-m",
+        "seed=0,1",
+        *QUIET,
+        "train.total_steps=512",
+        "eval.every=0",
+        f"hydra.sweep.dir={sweep}",
+        timeout=150,
+    )
+    assert result.returncode == 0, result.stderr
+    summaries = [json.loads(p.read_text()) for p in sorted(sweep.glob("*/summary.json"))]
+    assert sorted(s["seed"] for s in summaries) == [0, 1]
+    assert all(s["env_steps"] == 512 for s in summaries)
+    assert summaries[0]["eval"]["return_mean"] != summaries[1]["eval"]["return_mean"]
