@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train test lint reproduce bench clean
+.PHONY: setup train test lint reproduce bench bench-envs bench-learning clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,13 @@ reproduce: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) scripts/bench_planning.py
+
+bench-envs: $(STAMP)
+	$(PY) scripts/bench_envs.py
+
+bench-learning: $(STAMP)
+	$(PY) -m pip install -q -c constraints.txt -e ".[bench]"
+	$(PY) scripts/bench_learning.py
 
 clean:
 	rm -rf $(VENV)

@@ -100,9 +100,6 @@ class LinearV(LinearHead):
     def __init__(self, features: FeatureMap, **kwargs):
         super().__init__(features, 1, **kwargs)
 
-    def forward(self, x):
-        return super().forward(x)
-
 
 class LinearPolicy(LinearHead):
     """h(x; vartheta) = phi(x)^T vartheta, clamped to the action bounds (deck 000 slide 47)."""
