@@ -296,3 +296,29 @@ def test_epsilon_schedules_and_random_tie_breaking():
 def test_identity_features_for_the_divergence_example():
     phi = IdentityFeatures(1)(torch.tensor([[0.5], [1.0]]))
     assert phi.squeeze(-1).tolist() == [0.5, 1.0]
+
+
+def test_per_parameter_reduction_steps_each_head_entry_toward_its_weighted_batch_mean():
+    """theta_{i,a} <- (1 - alpha) theta_{i,a} + alpha sum_b w_ib y_b / sum_b w_ib over samples with a_b = a."""
+    features = Normalized(RBFGrid([0.0], [1.0], 4))
+    q = LinearQ(features, 2, init="normal", init_std=1.0)
+    theta0 = q.theta.detach().clone()
+    loss = ApproxQLoss(q, gamma=0.0, update="averaging", delay_value=False, reduction="per_parameter")
+    x = torch.rand(32, 1)
+    action = torch.randint(2, (32,))
+    reward = torch.randn(32)
+    batch = make_batch(x, action, reward, x, torch.ones(32, dtype=torch.bool))
+    alpha = 0.3
+    optimizer = torch.optim.SGD(loss.parameters(), lr=alpha)
+    loss(batch)["loss_q"].backward()
+    optimizer.step()
+    w = features(x)
+    expected = theta0.clone()
+    for a in range(2):
+        mask = action == a
+        mean = (w[mask] * reward[mask, None]).sum(0) / w[mask].sum(0)
+        expected[:, a] = (1 - alpha) * theta0[:, a] + alpha * mean
+    theta = next(v for k, v in loss.named_parameters() if k.endswith("theta"))
+    torch.testing.assert_close(theta.detach(), expected, atol=1e-5, rtol=0)
+    with pytest.raises(ConfigError, match="per_parameter' applies to update='averaging' only"):
+        ApproxQLoss(q, gamma=0.0, update="standard", reduction="per_parameter")

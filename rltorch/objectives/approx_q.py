@@ -42,6 +42,7 @@ from rltorch.objectives.functional import (
 
 TRUNK_MODES = ("frozen", "averaging", "standard")
 LOSS_FUNCTIONS = ("l2", "smooth_l1")
+REDUCTIONS = ("mean", "sum", "per_parameter")
 
 
 class ApproxQLoss(LossModule):
@@ -57,7 +58,9 @@ class ApproxQLoss(LossModule):
         double_q: choose u' with the online network, value it with the target network.
         trunk: how a learned trunk is trained under ``averaging`` (see module doc).
         loss_function: ``l2`` (the deck's rule) or ``smooth_l1`` (Huber; standard update only).
-        reduction: ``mean`` or ``sum`` over the batch; ``sum`` with plain SGD and learning rate
+        reduction: ``mean`` or ``sum`` over the batch, or (averaging only) ``per_parameter``: each
+            head entry's step is normalized by the batch weight it received (see
+            ``_parameter_mass``); ``sum`` with plain SGD and learning rate
             alpha reproduces the per-sample update exactly, also for an ensemble of learners.
     """
 
@@ -95,7 +98,9 @@ class ApproxQLoss(LossModule):
         check_choice(target, "target", TARGETS)
         check_choice(trunk, "trunk", TRUNK_MODES)
         check_choice(loss_function, "loss_function", LOSS_FUNCTIONS)
-        check_choice(reduction, "reduction", ("mean", "sum"))
+        check_choice(reduction, "reduction", REDUCTIONS)
+        if reduction == "per_parameter" and update != "averaging":
+            raise ConfigError("reduction='per_parameter' applies to update='averaging' only")
         if double_q and not delay_value:
             raise ConfigError("double_q=True needs delay_value=True (a target network)")
         if not isinstance(value_network, TensorDictModule):
@@ -150,6 +155,22 @@ class ApproxQLoss(LossModule):
                 next_q, self.target, next_action=next_action, epsilon=epsilon, select_q=select_q
             )
 
+    @staticmethod
+    def _parameter_mass(weights: torch.Tensor, action: torch.Tensor, module: LinearQ) -> torch.Tensor:
+        """m_{i,a_b} = sum_b' w_i(x_b') [a_b' = a_b]: the batch weight each taken theta_{i,a} gets.
+
+        Dividing by it makes one SGD step with rate alpha move theta_{i,a} a fraction alpha of the
+        way to the w-weighted mean of its targets in the batch (deck 001's averaging backup on the
+        minibatch), however rarely x activates i; theta stays a convex combination of targets.
+        """
+        if module.ensemble:
+            raise ConfigError("reduction='per_parameter' does not support ensembles of learners")
+        flat_w = weights.reshape(-1, weights.shape[-1])
+        flat_a = action.reshape(-1)
+        onehot = torch.nn.functional.one_hot(flat_a, module.num_actions).to(weights.dtype)
+        mass = flat_w.t() @ onehot
+        return mass.t()[flat_a].reshape(weights.shape).clamp_min(1e-12)
+
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         keys = self.tensor_keys
@@ -182,14 +203,19 @@ class ApproxQLoss(LossModule):
             else:
                 theta_taken = module.theta_of(action, batch)
                 weights = phi if self.trunk == "averaging" else phi.detach()
+                if self.reduction == "per_parameter":
+                    weights = weights / self._parameter_mass(phi.detach(), action, module)
                 loss = averaging_loss(weights, theta_taken, target)
                 if self.trunk == "standard" and any(p.requires_grad for p in module.features.parameters()):
                     trunk_q = (phi * theta_taken.detach()).sum(-1)
-                    loss = loss + standard_loss(trunk_q, target)
+                    trunk_loss = standard_loss(trunk_q, target)
+                    loss = loss + (
+                        trunk_loss / trunk_loss.numel() if self.reduction == "per_parameter" else trunk_loss
+                    )
 
         td_error = (target - q_taken).detach()
         tensordict.set(keys.priority, td_error.abs().unsqueeze(-1), inplace=True)
-        reduced = loss.sum() if self.reduction == "sum" else loss.mean()
+        reduced = loss.mean() if self.reduction == "mean" else loss.sum()
         return TensorDict(
             loss_q=reduced,
             td_error=td_error.abs().mean(),

@@ -37,7 +37,7 @@ from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
 from rltorch.errors import ConfigError, check_choice, check_positive
 from rltorch.exploration import EpsilonSchedule
 from rltorch.objectives import ApproxQLoss
-from rltorch.objectives.approx_q import LOSS_FUNCTIONS, TRUNK_MODES
+from rltorch.objectives.approx_q import LOSS_FUNCTIONS, REDUCTIONS, TRUNK_MODES
 from rltorch.objectives.functional import TARGETS, UPDATES
 from rltorch.plots import pendulum_frames
 from rltorch.training.exploration import EpsilonGreedy
@@ -362,7 +362,7 @@ def build_loss(cfg_algo, value_network: TensorDictModule) -> ApproxQLoss:
     check_choice(cfg_algo.trunk, "algo.trunk", TRUNK_MODES)
     check_choice(cfg_algo.loss_function, "algo.loss_function", LOSS_FUNCTIONS)
     check_choice(cfg_algo.target_update, "algo.target_update", TARGET_UPDATES)
-    check_choice(cfg_algo.reduction, "algo.reduction", ("mean", "sum"))
+    check_choice(cfg_algo.reduction, "algo.reduction", REDUCTIONS)
     if cfg_algo.double_q and cfg_algo.target_update == "none":
         raise ConfigError("algo.double_q=true needs a target network: algo.target_update=hard or soft")
     return ApproxQLoss(

@@ -58,7 +58,7 @@ class ApproxQConfig:
     target_period: int = 500  # updates between hard target copies
     tau: float = 0.01  # Polyak factor: theta_target <- (1 - tau) theta_target + tau theta
     double_q: bool = False  # double Q-learning: argmax by the online net, value by the target net
-    reduction: str = "mean"  # loss over the batch: mean | sum (sum + sgd: per-sample lr * w_i (y - theta))
+    reduction: str = "mean"  # mean | sum (sum + sgd: per-sample lr * w_i (y - theta)) | per_parameter (averaging: each head entry steps toward the w-weighted mean of its batch targets)
     loss_function: str = "l2"  # l2 (the deck's rule) | smooth_l1 (Huber, standard update only)
     trunk: str = "standard"  # learned trunk under update=averaging: frozen | averaging | standard
     grad_clip: float | None = 10.0  # max global gradient norm; null disables clipping
