@@ -1,6 +1,6 @@
 """Figures: value and policy surfaces over a 2-D state, learning curves, pendulum frames.
 
-Matplotlib runs on the Agg backend (no display needed). The surfaces are the critic and actor
+Figures use whatever matplotlib backend is active (inline in notebooks, Agg headless). The surfaces are the critic and actor
 surfaces of deck 000 slide 55: V(x) = max_u Q(x, u) and h(x) = argmax_u Q(x, u) over a grid of
 (angle, velocity).
 """
@@ -9,13 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import matplotlib
-
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
 
 
 def state_grid(

@@ -12,7 +12,7 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from rltorch.training.config import Config, register_configs
-from rltorch.training.loop import load_run_config, train
+from rltorch.training.loop import load_run, load_run_config, surface_figure, train
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "conf"
 
@@ -49,7 +49,9 @@ __all__ = [
     "CONFIG_DIR",
     "Config",
     "compose_config",
+    "load_run",
     "load_run_config",
+    "surface_figure",
     "register_configs",
     "register_resolvers",
     "train",

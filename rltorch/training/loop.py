@@ -333,30 +333,13 @@ class Run:
         self.rate_clock = (time.perf_counter(), step, self.counters.updates)
 
     def log_surfaces(self) -> None:
-        info = self.parts.info
-        space = info.state
-        if (
-            space is None
-            or space.to_observation is None
-            or space.low.numel() != 2
-            or info.action_values is None
-        ):
-            return
-        axis0, axis1, states = state_grid(space.low, space.high, 61)
-        with torch.no_grad():
-            observations = space.to_observation(states).to(self.cfg.train.device)
-            q = self.parts.value_network.module(observations).cpu()
-        value, greedy = q.max(-1)
-        policy = info.action_values[greedy, 0]
-        figure = value_policy_figure(
-            axis0,
-            axis1,
-            value,
-            policy,
-            names=space.names,
-            title=f"{info.name}, step {self.counters.env_steps}",
+        figure = surface_figure(
+            self.parts,
+            title=f"{self.parts.info.name}, step {self.counters.env_steps}",
+            device=self.cfg.train.device,
         )
-        self.logger.image("surfaces/value_policy", figure_to_array(figure), self.counters.env_steps)
+        if figure is not None:
+            self.logger.image("surfaces/value_policy", figure_to_array(figure), self.counters.env_steps)
 
     # -- evaluation -----------------------------------------------------------------------------
     def evaluate(self, *, video: bool = False) -> EvalResult:
@@ -422,6 +405,35 @@ class Run:
         path = ckpt.save_checkpoint(ckpt.checkpoint_path(directory, self.counters.env_steps), self.state())
         ckpt.prune_checkpoints(directory, self.cfg.checkpoint.keep)
         return path
+
+
+def surface_figure(parts: Parts, *, title: str | None = None, device: str = "cpu", points: int = 61):
+    """max_u Q(x, u) and the greedy action over a 2-D physical state space (deck 000 slide 55).
+
+    None when the env has no 2-D state box or no continuous action grid to show.
+    """
+    info = parts.info
+    space = info.state
+    if space is None or space.to_observation is None or space.low.numel() != 2 or info.action_values is None:
+        return None
+    axis0, axis1, states = state_grid(space.low, space.high, points)
+    with torch.no_grad():
+        observations = space.to_observation(states).to(device)
+        q = parts.value_network.module(observations).cpu()
+    value, greedy = q.max(-1)
+    policy = info.action_values[greedy, 0]
+    return value_policy_figure(axis0, axis1, value, policy, names=space.names, title=title)
+
+
+def load_run(run_dir: str | Path) -> tuple[DictConfig, Parts]:
+    """A run directory's config and its parts restored from the newest checkpoint (for notebooks)."""
+    cfg = load_run_config(run_dir)
+    path = ckpt.latest_checkpoint(Path(run_dir) / CHECKPOINT_DIR)
+    if path is None:
+        raise ConfigError(f"{run_dir} holds no checkpoint")
+    parts = build_parts(cfg, env_seed=int(cfg.seed))
+    restore(parts, ckpt.load_checkpoint(path), path)
+    return cfg, parts
 
 
 def restore(parts: Parts, state: dict, path: Path) -> tuple[Counters, list[dict]]:
