@@ -8,8 +8,10 @@ from rltorch.approximators.features import (
     MLPFeatures,
     Normalized,
     OneHot,
+    OnInput,
     RBFGrid,
     TileCoding,
+    WrappedFeatures,
 )
 from rltorch.approximators.heads import LinearHead, LinearPolicy, LinearQ, LinearV
 
@@ -24,8 +26,10 @@ __all__ = [
     "LinearV",
     "MLPFeatures",
     "Normalized",
+    "OnInput",
     "OneHot",
     "RBFGrid",
     "TileCoding",
+    "WrappedFeatures",
     "action_grid",
 ]

@@ -276,13 +276,13 @@ class TileCoding(FeatureMap):
         return phi.scatter_(-1, active, 1.0)
 
 
-class Normalized(FeatureMap):
-    """phi_bar_i(x) = phi_i(x) / sum_j phi_j(x) (deck 001, "Averaging RL with linear FAs")."""
+class WrappedFeatures(FeatureMap):
+    """A feature map built on another one: same size and groups (subclasses change the values)."""
 
-    def __init__(self, base: FeatureMap):
+    def __init__(self, base: FeatureMap, in_dim: int | None = None):
         super().__init__()
         self.base = base
-        self.in_dim = base.in_dim
+        self.in_dim = base.in_dim if in_dim is None else int(in_dim)
         self.num_features = base.num_features
 
     @property
@@ -291,11 +291,30 @@ class Normalized(FeatureMap):
 
     @property
     def normalized(self):
+        return self.base.normalized
+
+
+class Normalized(WrappedFeatures):
+    """phi_bar_i(x) = phi_i(x) / sum_j phi_j(x) (deck 001, "Averaging RL with linear FAs")."""
+
+    @property
+    def normalized(self):
         return True
 
     def forward(self, x):
         phi = self.base(x)
         return phi / phi.sum(-1, keepdim=True).clamp_min(1e-30)
+
+
+class OnInput(WrappedFeatures):
+    """phi(x) = base(g(x)): a feature map read through an input transform g (e.g. observation -> state)."""
+
+    def __init__(self, base: FeatureMap, transform: nn.Module, in_dim: int):
+        super().__init__(base, in_dim)
+        self.transform = transform
+
+    def forward(self, x):
+        return self.base(self.transform(x))
 
 
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "softplus": nn.Softplus}

@@ -29,6 +29,7 @@ from rltorch.approximators import (
     LinearQ,
     MLPFeatures,
     OneHot,
+    OnInput,
     RBFGrid,
     TileCoding,
 )
@@ -60,28 +61,6 @@ class ScaleToUnitBox(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return (x.to(self.low.dtype) - self.low) * self.scale - 1.0
-
-
-class OnInput(FeatureMap):
-    """phi(x) = base(g(x)): a feature map read through an input transform g (same groups/normalization)."""
-
-    def __init__(self, base: FeatureMap, transform: nn.Module, in_dim: int):
-        super().__init__()
-        self.base = base
-        self.transform = transform
-        self.in_dim = int(in_dim)
-        self.num_features = base.num_features
-
-    @property
-    def groups(self):
-        return self.base.groups
-
-    @property
-    def normalized(self):
-        return self.base.normalized
-
-    def forward(self, x):
-        return self.base(self.transform(x))
 
 
 @dataclass
@@ -477,7 +456,6 @@ __all__ = [
     "APPROXIMATORS",
     "EnvInfo",
     "HeadTrunkOptimizer",
-    "OnInput",
     "STATE_SPACES",
     "StateSpace",
     "build_env",
