@@ -147,6 +147,12 @@ class MazeProblem:
     features: torch.Tensor
     groups: list[torch.Tensor]
 
+    def plan(self, gamma, update: str, **kwargs) -> PlanningResult:
+        """Sample-based DP on this maze with its CMAC, one tiling per in-place group."""
+        return sample_based_q_iteration(
+            self.mdp, self.features, gamma, update=update, groups=self.groups, **kwargs
+        )
+
 
 def maze_problem(layout="empty", size: int = 51) -> MazeProblem:
     """The maze and deck 001's CMAC: one tiling on x, one on y, normalized (phi_bar = 1/2 each)."""
@@ -177,16 +183,7 @@ def maze_discount_sweep(
     exact = q_iteration(problem.mdp, gammas, max_iterations=10_000)
     out = {}
     for update in UPDATES:
-        result = sample_based_q_iteration(
-            problem.mdp,
-            problem.features,
-            gammas,
-            update=update,
-            sweep=sweep,
-            groups=problem.groups,
-            max_iterations=max_iterations,
-            tol=tol,
-        )
+        result = problem.plan(gammas, update, sweep=sweep, max_iterations=max_iterations, tol=tol)
         out[update] = {
             "mae": value_error(problem, result.q, exact.values, "mae"),
             "mse": value_error(problem, result.q, exact.values, "mse"),
@@ -210,13 +207,10 @@ def maze_convergence(
     v_star = q_iteration(problem.mdp, gamma, max_iterations=10_000).values
     out = {}
     for update in UPDATES:
-        result = sample_based_q_iteration(
-            problem.mdp,
-            problem.features,
+        result = problem.plan(
             gamma,
-            update=update,
+            update,
             sweep=sweep,
-            groups=problem.groups,
             max_iterations=iterations,
             tol=0.0,
             record_every=record_every,
@@ -252,16 +246,8 @@ def maze_init_sensitivity(
             * scale
         )
         for update in UPDATES:
-            result = sample_based_q_iteration(
-                problem.mdp,
-                problem.features,
-                gamma,
-                update=update,
-                sweep=sweep,
-                groups=problem.groups,
-                theta0=theta0,
-                max_iterations=max_iterations,
-                bound=1e8,
+            result = problem.plan(
+                gamma, update, sweep=sweep, theta0=theta0, max_iterations=max_iterations, bound=1e8
             )
             values = result.values[:, problem.mdp.nonterminal]
             rows.append(
@@ -285,13 +271,6 @@ def wall_maze_steps(
     problem = maze_problem("wall")
     out = {"optimal": greedy_steps_to_goal(problem.mdp, q_iteration(problem.mdp, 1.0).q, max_steps).sum(-1)}
     for update in UPDATES:
-        result = sample_based_q_iteration(
-            problem.mdp,
-            problem.features,
-            gammas,
-            update=update,
-            groups=problem.groups,
-            max_iterations=max_iterations,
-        )
+        result = problem.plan(gammas, update, max_iterations=max_iterations)
         out[update] = greedy_steps_to_goal(problem.mdp, result.q, max_steps).sum(-1)
     return out
