@@ -4,6 +4,7 @@
 defaults:
   - base_config
   - env: pendulum
+  - actor: null
   - algo: approx_q
   - approximator: mlp
   - logger: tensorboard

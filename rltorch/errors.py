@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
-import torch
+if TYPE_CHECKING:  # torch stays unimported until a tensor is checked: config errors answer fast
+    import torch
 
 
 class ConfigError(ValueError):
@@ -47,6 +49,8 @@ def check_last_dim(tensor: torch.Tensor, size: int, name: str) -> None:
 
 
 def check_action_index(action: torch.Tensor, num_actions: int, name: str = "action") -> None:
+    import torch
+
     if action.dtype.is_floating_point or action.dtype == torch.bool:
         raise ConfigError(f"{name} must be an integer index tensor, got dtype {action.dtype}")
     if action.numel() and (int(action.min()) < 0 or int(action.max()) >= num_actions):
@@ -54,3 +58,11 @@ def check_action_index(action: torch.Tensor, num_actions: int, name: str = "acti
             f"{name} must be in 0..{num_actions - 1}, got values in "
             f"[{int(action.min())}, {int(action.max())}]"
         )
+
+
+def check_nonnegative(value, name: str) -> float:
+    """An exploration std, a step count: zero or more."""
+    number = float(value)
+    if not number >= 0.0:
+        raise ConfigError(f"{name} must be >= 0, got {value!r}")
+    return number

@@ -25,14 +25,15 @@ class EpsilonSchedule:
     start: float = 0.1
     end: float = 0.05
     steps: int = 10_000
+    name: str = "exploration"  # the config key named in error messages
 
     def __post_init__(self):
-        check_choice(self.schedule, "exploration.schedule", SCHEDULES)
-        check_probability(self.start, "exploration.start")
-        check_probability(self.end, "exploration.end")
-        check_positive(self.steps, "exploration.steps")
+        check_choice(self.schedule, f"{self.name}.schedule", SCHEDULES)
+        check_probability(self.start, f"{self.name}.start")
+        check_probability(self.end, f"{self.name}.end")
+        check_positive(self.steps, f"{self.name}.steps")
         if self.schedule == "exponential" and (self.start <= 0 or self.end <= 0):
-            raise ConfigError("exploration.start and exploration.end must be > 0 for schedule='exponential'")
+            raise ConfigError(f"{self.name}.start and {self.name}.end must be > 0 for schedule='exponential'")
 
     def __call__(self, step: int) -> float:
         k = max(int(step), 0)

@@ -228,7 +228,11 @@ def maze(out: Path, quick: bool) -> None:
         axes[2].plot(gammas[1:], steps[update], marker="o", label=f"{update} DP")
     axes[2].axhline(int(steps["optimal"]), color="k", ls=":", label="optimal")
     axes[0].set(xlabel="discount factor", ylabel="mean |V - V*|", title="Results in the empty maze")
-    axes[1].set(xlabel="number of iterations", ylabel="mean |V - V*|", title="Convergence in the empty maze (gamma = 1)")
+    axes[1].set(
+        xlabel="number of iterations",
+        ylabel="mean |V - V*|",
+        title="Convergence in the empty maze (gamma = 1)",
+    )
     axes[2].set(xlabel="discount factor", ylabel="total number of steps", title="Results in the wall maze")
     for ax in axes:
         ax.legend()

@@ -1,6 +1,7 @@
 """The training app: ``python scripts/train.py [group=option ...] [key=value ...]``.
 
-See ``--help`` for the groups and examples, ``rltorch/training/config.py`` for every key. Resume a
+See ``--help`` for the groups and examples, ``rltorch/training/config.py`` for every key.
+``--help``, ``--cfg job`` and composition errors answer before torch is imported. Resume a
 killed run in its own directory with ``resume=<run_dir>`` (its saved config is used; plain
 ``key=value`` overrides on top, e.g. ``train.total_steps``, are applied).
 """
@@ -16,17 +17,19 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from rltorch.errors import ConfigError
-from rltorch.training import load_run_config, register_configs, register_resolvers, train
+from rltorch.training import register_configs, register_resolvers
 
 register_configs()
 register_resolvers()
 log = logging.getLogger("rltorch.train")
 
-GROUPS = ("env", "algo", "approximator", "logger", "experiment")
+GROUPS = ("env", "algo", "approximator", "actor", "logger", "experiment")
 
 
 def resumed_config(cfg: DictConfig) -> DictConfig:
     """The run directory's own config, with this command's plain key overrides on top."""
+    from rltorch.training import load_run_config
+
     saved = load_run_config(cfg.resume)
     overrides = [o for o in HydraConfig.get().overrides.task if not o.startswith("resume=")]
     groups = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") in GROUPS]
@@ -45,6 +48,8 @@ def resumed_config(cfg: DictConfig) -> DictConfig:
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> dict:
     run_dir = HydraConfig.get().runtime.output_dir
+    from rltorch.training import train  # torch and TorchRL load here, after composition
+
     try:
         if cfg.resume:
             cfg = resumed_config(cfg)

@@ -84,7 +84,10 @@ def _final_theta(run_dir):
     from rltorch.training.checkpoint import latest_checkpoint, load_checkpoint
 
     state = load_checkpoint(latest_checkpoint(run_dir / "checkpoints"))
-    (theta,) = [v for k, v in state["loss"].items() if k.endswith("theta") and "target" not in k]
+    modules = state["algorithm"]["modules"]
+    (theta,) = [
+        v for k, v in modules.items() if k.startswith("loss.") and k.endswith("theta") and "target" not in k
+    ]
     return theta
 
 

@@ -417,9 +417,7 @@ def test_collector_batches_are_consistent_transitions():
             done = batch["next", "done"][..., 0]
             assert (done == (counts == 6)).all()
             cont = ~done[:, :-1]
-            torch.testing.assert_close(
-                batch["state"][:, 1:][cont], batch["next", "state"][:, :-1][cont]
-            )
+            torch.testing.assert_close(batch["state"][:, 1:][cont], batch["next", "state"][:, :-1][cont])
             assert (counts[:, 1:][done[:, :-1]] == 0).all()
     finally:
         collector.shutdown()

@@ -176,13 +176,13 @@ def test_exploration_schedule_is_checkpointed_state():
 
 
 def test_batched_evaluation_runs_n_episodes_at_once():
-    from rltorch.training.builders import build_greedy_policy, build_value_network
+    from rltorch.algorithms import build_algorithm
     from rltorch.training.evaluation import evaluate
 
     cfg = compose_config(["logger=quiet"])
     env = build_env(cfg.env, num_envs=6, seed=3)
     info = env_info(cfg.env, env)
-    policy = build_greedy_policy(build_value_network(cfg.approximator, info))
+    policy = build_algorithm(cfg, info).eval_policy
     first = evaluate(env, policy, max_steps=info.max_steps, seed=7)
     again = evaluate(env, policy, max_steps=info.max_steps, seed=7)
     assert first.episodes == 6 and (first.lengths == 200).all()

@@ -1,5 +1,5 @@
 # @package _global_
-# A few seconds: the plumbing end to end (tests, CI, a first try on a new machine).
+# A few seconds: the plumbing end to end (tests, CI, a first try on a new machine), for any algo=.
 experiment: smoke
 train:
   total_steps: 2048
@@ -8,8 +8,6 @@ env:
 algo:
   frames_per_batch: 64
   learning_starts: 256
-  batch_size: 64
-  buffer_size: 4096
 eval:
   every: 1024
   episodes: 4

@@ -101,17 +101,36 @@ class LinearV(LinearHead):
         super().__init__(features, 1, **kwargs)
 
 
-class LinearPolicy(LinearHead):
-    """h(x; vartheta) = phi(x)^T vartheta, clamped to the action bounds (deck 000 slide 47)."""
+SQUASHES = ("clip", "tanh")
 
-    def __init__(self, features: FeatureMap, action_low, action_high, **kwargs):
+
+class LinearPolicy(LinearHead):
+    """h(x; vartheta) inside the action bounds (deck 000 slide 47).
+
+    ``squash="clip"``: h = clip(phi(x)^T vartheta, low, high), linear in vartheta as in the deck;
+    ``squash="tanh"``: h = mid + half * tanh(phi(x)^T vartheta), smooth at the bounds (what a
+    gradient through dQ/du needs). :meth:`unclipped` is the mean before clipping: the actor rules
+    regress it toward the explored action, so a mean outside the bounds still gets a gradient.
+    """
+
+    def __init__(self, features: FeatureMap, action_low, action_high, *, squash: str = "clip", **kwargs):
         low = torch.as_tensor(action_low, dtype=torch.get_default_dtype()).reshape(-1)
         high = torch.as_tensor(action_high, dtype=torch.get_default_dtype()).reshape(-1)
         if low.shape != high.shape or not (high > low).all():
             raise ConfigError(f"action bounds need low < high, got low={low.tolist()} high={high.tolist()}")
+        check_choice(squash, "actor_squash", SQUASHES)
         super().__init__(features, low.numel(), **kwargs)
+        self.squash = squash
         self.register_buffer("action_low", low)
         self.register_buffer("action_high", high)
 
+    def unclipped(self, x):
+        z = super().forward(x)
+        if self.squash == "tanh":
+            return (self.action_high + self.action_low) / 2 + (
+                self.action_high - self.action_low
+            ) / 2 * torch.tanh(z)
+        return z
+
     def forward(self, x):
-        return torch.clamp(super().forward(x), self.action_low, self.action_high)
+        return torch.clamp(self.unclipped(x), self.action_low, self.action_high)

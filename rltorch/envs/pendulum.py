@@ -54,9 +54,7 @@ def _as_batch_size(batch_size) -> torch.Size:
     try:
         dims = tuple(int(d) for d in batch_size)
     except TypeError:
-        raise ConfigError(
-            f"batch_size must be an int or a shape of ints >= 1, got {batch_size!r}"
-        ) from None
+        raise ConfigError(f"batch_size must be an int or a shape of ints >= 1, got {batch_size!r}") from None
     if any(d < 1 for d in dims):
         raise ConfigError(f"batch_size must be an int or a shape of ints >= 1, got {batch_size!r}")
     return torch.Size(dims)
@@ -179,9 +177,7 @@ class _BatchedPendulum(EnvBase):
             old_count = tensordict.get("step_count", None)
         if old_state is not None and kwargs.get("set_state") is not False:
             if old_state.shape != (*shape, 2):
-                raise ConfigError(
-                    f"state must have shape {(*shape, 2)}, got {tuple(old_state.shape)}"
-                )
+                raise ConfigError(f"state must have shape {(*shape, 2)}, got {tuple(old_state.shape)}")
             state = old_state.to(device=self.device, dtype=self.dtype)
             state = torch.stack([angle_normalize(state[..., 0]), state[..., 1]], -1)
         else:
@@ -306,9 +302,7 @@ class DCMotorPendulumEnv(_BatchedPendulum):
     discount = 0.98
     max_speed = 15 * math.pi
     obs_dim = 2
-    state_bounds = StateBounds(
-        torch.tensor([-math.pi, -15 * math.pi]), torch.tensor([math.pi, 15 * math.pi])
-    )
+    state_bounds = StateBounds(torch.tensor([-math.pi, -15 * math.pi]), torch.tensor([math.pi, 15 * math.pi]))
     random_start_high = torch.tensor([math.pi, 2 * math.pi])
     reward_weights = (5.0, 0.1, 1.0)
 
@@ -376,7 +370,5 @@ class DCMotorPendulumEnv(_BatchedPendulum):
             a4 = self.acceleration(th + h * w2, w3, u)
             th = th + h / 6 * (w + 2 * w1 + 2 * w2 + w3)
             w = w + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-        next_state = torch.stack(
-            [angle_normalize(th), w.clamp(-self.max_speed, self.max_speed)], dim=-1
-        )
+        next_state = torch.stack([angle_normalize(th), w.clamp(-self.max_speed, self.max_speed)], dim=-1)
         return next_state, reward.unsqueeze(-1)

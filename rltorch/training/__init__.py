@@ -2,6 +2,10 @@
 
 ``train(cfg, run_dir)`` runs one experiment and returns its summary; ``compose_config`` builds a
 config from ``conf/`` with Hydra's compose API (for notebooks, tests and benchmarks).
+
+Importing this package imports no torch: ``train``, ``load_run``, ``load_run_config`` and
+``surface_figure`` load the loop (and torch, TorchRL) on first use, so ``scripts/train.py --help``
+and composition errors answer at once.
 """
 
 from __future__ import annotations
@@ -12,9 +16,17 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 from rltorch.training.config import Config, register_configs
-from rltorch.training.loop import load_run, load_run_config, surface_figure, train
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "conf"
+_LOOP_NAMES = ("load_run", "load_run_config", "surface_figure", "train")
+
+
+def __getattr__(name: str):
+    if name in _LOOP_NAMES:
+        from rltorch.training import loop
+
+        return getattr(loop, name)
+    raise AttributeError(f"module 'rltorch.training' has no attribute {name!r}")
 
 
 def _run_dir(resume, default):
@@ -51,8 +63,8 @@ __all__ = [
     "compose_config",
     "load_run",
     "load_run_config",
-    "surface_figure",
     "register_configs",
     "register_resolvers",
+    "surface_figure",
     "train",
 ]

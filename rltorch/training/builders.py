@@ -1,9 +1,11 @@
-"""Builders from config: one function per concept (env, approximator, loss, exploration, ...).
+"""Builders from config: one function per concept (env, feature map, heads, optimizers, replay).
 
-The loop only sees their products: a TorchRL env whose action is an index in 0..M-1, a
-``TensorDictModule`` around a :class:`~rltorch.approximators.LinearQ` (whatever its features), a
-loss, an optimizer, a target updater and a replay buffer. Unknown names raise
-:class:`~rltorch.errors.ConfigError` listing the known ones.
+An algorithm (``rltorch.algorithms``) asks for what it needs: an env whose action is an index
+(``discrete=True``; continuous envs get an :class:`ActionGrid`) or a continuous vector, and
+networks that are linear heads on any approximator's features: Q(x, .) (:func:`build_q_network`),
+V(x) (:func:`build_state_value`), Q(x, u) on [state, action] (:func:`build_state_action_value`)
+and the policy h(x) (:func:`build_actor`). No builder knows which approximator it wraps; unknown
+names raise :class:`~rltorch.errors.ConfigError` listing the known ones.
 """
 
 from __future__ import annotations
@@ -15,18 +17,18 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import Bounded, LazyTensorStorage, RandomSampler, ReplayBuffer
 from torchrl.envs import DoubleToFloat, StepCounter, TransformedEnv
-from torchrl.modules import QValueModule
-from torchrl.objectives import HardUpdate, SoftUpdate
 
 from rltorch.approximators import (
     ActionGrid,
     FeatureMap,
     FuzzyGrid,
+    LinearPolicy,
     LinearQ,
+    LinearV,
     MLPFeatures,
     OneHot,
     OnInput,
@@ -36,12 +38,6 @@ from rltorch.approximators import (
 from rltorch.envs import ENVIRONMENTS, make_env
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
 from rltorch.errors import ConfigError, check_choice, check_positive
-from rltorch.exploration import EpsilonSchedule
-from rltorch.objectives import ApproxQLoss
-from rltorch.objectives.approx_q import LOSS_FUNCTIONS, REDUCTIONS, TRUNK_MODES
-from rltorch.objectives.functional import TARGETS, UPDATES
-from rltorch.plots import pendulum_frames
-from rltorch.training.exploration import EpsilonGreedy
 
 
 class CosSinToAngle(nn.Module):
@@ -89,9 +85,18 @@ class EnvInfo:
     state: StateSpace | None
     num_states: int | None  # finite envs: the index in key "state"
     max_steps: int
+    action_low: torch.Tensor | None = None  # [d] bounds of the continuous action (None: native discrete)
+    action_high: torch.Tensor | None = None
+    discrete: bool = True  # the built env's action is an index in 0..num_actions-1
+
+    @property
+    def action_dim(self) -> int:
+        return 0 if self.action_low is None else int(self.action_low.numel())
 
 
 def _render_pendulum(states: torch.Tensor) -> np.ndarray:
+    from rltorch.plots import pendulum_frames
+
     return pendulum_frames(states[..., 0].cpu().numpy())
 
 
@@ -126,9 +131,20 @@ def _accepts(factory, name: str) -> bool:
 
 
 def build_env(
-    cfg_env, *, num_envs: int | None = None, seed: int | None = None, device: str = "cpu"
+    cfg_env,
+    *,
+    num_envs: int | None = None,
+    seed: int | None = None,
+    device: str = "cpu",
+    discrete: bool = True,
+    algorithm: str = "approx_q",
 ) -> TransformedEnv:
-    """The env of ``cfg.env`` with ``num_envs`` copies, its action an index into a grid of M actions."""
+    """The env of ``cfg.env`` with ``num_envs`` copies.
+
+    ``discrete=True``: the action is an index (a continuous action space becomes a grid of
+    ``env.num_actions`` values per dimension); ``discrete=False``: the env's own continuous
+    action, and an env without one is a ConfigError naming ``algorithm``.
+    """
     if cfg_env.name not in ENVIRONMENTS:
         raise ConfigError(f"env.name={cfg_env.name!r} is unknown; available: {sorted(ENVIRONMENTS)}")
     num_envs = int(cfg_env.num_envs if num_envs is None else num_envs)
@@ -155,7 +171,14 @@ def build_env(
     if step_limit is not None:
         env.append_transform(StepCounter(max_steps=step_limit))
     action_spec = base.full_action_spec_unbatched["action"]
-    if isinstance(action_spec, Bounded) and action_spec.dtype.is_floating_point:
+    continuous = isinstance(action_spec, Bounded) and action_spec.dtype.is_floating_point
+    if not discrete and not continuous:
+        raise ConfigError(
+            f"algo={algorithm!r} needs a continuous (bounded) action space; env {cfg_env.name!r} has "
+            f"discrete actions ({type(action_spec).__name__}): use algo=approx_q, or a continuous env "
+            f"(pendulum, gym_pendulum, dc_motor_pendulum)"
+        )
+    if discrete and continuous:
         env.append_transform(ActionGrid(cfg_env.num_actions))
     return env.to(device)
 
@@ -164,9 +187,14 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
     """Reads the specs of a built env (see :func:`build_env`)."""
     grid = next((t for t in env.transform if isinstance(t, ActionGrid)), None)
     action_spec = env.full_action_spec_unbatched["action"]
-    num_actions = grid.num_actions if grid is not None else int(action_spec.space.n)
-    if grid is not None:
-        _ = env.full_action_spec
+    base_action = env.base_env.full_action_spec_unbatched["action"]
+    continuous = isinstance(base_action, Bounded) and base_action.dtype.is_floating_point
+    discrete = grid is not None or not continuous
+    num_actions = 0
+    if discrete:
+        num_actions = grid.num_actions if grid is not None else int(action_spec.space.n)
+    action_low = base_action.space.low.float().reshape(-1) if continuous else None
+    action_high = base_action.space.high.float().reshape(-1) if continuous else None
     obs_spec = env.full_observation_spec_unbatched["observation"]
     low = high = None
     if isinstance(obs_spec, Bounded):
@@ -199,41 +227,83 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
         state=state,
         num_states=num_states,
         max_steps=int(max_steps or DEFAULT_MAX_STEPS),
+        action_low=action_low,
+        action_high=action_high,
+        discrete=discrete,
     )
 
 
-def _head(cfg, features: FeatureMap, num_actions: int) -> LinearQ:
-    return LinearQ(
-        features,
-        num_actions,
-        init=cfg.init,
-        init_low=cfg.init_low,
-        init_high=cfg.init_high,
-        init_std=cfg.init_std,
-    )
+def head_init(cfg) -> dict:
+    """The head-initialisation keys every approximator schema carries."""
+    return {"init": cfg.init, "init_low": cfg.init_low, "init_high": cfg.init_high, "init_std": cfg.init_std}
 
 
-def _mlp_features(cfg, info: EnvInfo, output: str | None = None, temperature: float = 1.0) -> FeatureMap:
+class StateAction(nn.Module):
+    """[obs, u] -> [g(obs), u]: the input of a Q(x, u) critic, the observation read through g."""
+
+    def __init__(self, from_observation: nn.Module, observation_dim: int):
+        super().__init__()
+        self.from_observation = from_observation
+        self.observation_dim = int(observation_dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        obs, action = x[..., : self.observation_dim], x[..., self.observation_dim :]
+        return torch.cat([self.from_observation(obs), action.to(obs.dtype)], -1)
+
+
+@dataclass
+class InputSpace:
+    """What a feature map reads: the observation, optionally followed by the action (Q(x, u) critics)."""
+
+    info: EnvInfo
+    with_action: bool = False
+
+    @property
+    def dim(self) -> int:
+        return self.info.observation_dim + (self.info.action_dim if self.with_action else 0)
+
+    def observation_box(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Bounds of the network input (observation [, action]); None when unbounded."""
+        info = self.info
+        if (
+            info.observation_low is None
+            or not torch.isfinite(info.observation_high - info.observation_low).all()
+        ):
+            return None
+        low, high = info.observation_low, info.observation_high
+        if self.with_action:
+            low, high = torch.cat([low, info.action_low]), torch.cat([high, info.action_high])
+        return low, high
+
+    def state_box(self, approximator: str) -> tuple[torch.Tensor, torch.Tensor, tuple[int, ...], nn.Module]:
+        """The physical state box [+ action box], its periodic dims and the input transform."""
+        info = self.info
+        if info.state is None:
+            raise ConfigError(
+                f"approximator={approximator!r} needs a bounded physical state; env {info.name!r} has none "
+                f"(envs with one: {sorted(STATE_SPACES)} and the finite envs)"
+            )
+        space = info.state
+        if not self.with_action:
+            return space.low, space.high, space.periodic, space.from_observation
+        low = torch.cat([space.low.float(), info.action_low])
+        high = torch.cat([space.high.float(), info.action_high])
+        return low, high, space.periodic, StateAction(space.from_observation, info.observation_dim)
+
+
+def _mlp_trunk(cfg, space: InputSpace, output: str | None = None, temperature: float = 1.0) -> FeatureMap:
     trunk = MLPFeatures(
-        info.observation_dim,
-        hidden=list(cfg.hidden),
-        activation=cfg.activation,
-        output=output,
-        temperature=temperature,
+        space.dim, hidden=list(cfg.hidden), activation=cfg.activation, output=output, temperature=temperature
     )
-    if info.observation_low is None or not torch.isfinite(info.observation_high - info.observation_low).all():
+    box = space.observation_box()
+    if box is None:
         return trunk
-    return OnInput(trunk, ScaleToUnitBox(info.observation_low, info.observation_high), info.observation_dim)
+    return OnInput(trunk, ScaleToUnitBox(*box), space.dim)
 
 
-def _state_features(base_factory, info: EnvInfo, approximator: str) -> FeatureMap:
-    if info.state is None:
-        raise ConfigError(
-            f"approximator={approximator!r} needs a bounded physical state; env {info.name!r} has none "
-            f"(envs with one: {sorted(STATE_SPACES)} and the finite envs)"
-        )
-    space = info.state
-    return OnInput(base_factory(space), space.from_observation, info.observation_dim)
+def _grid_features(make, space: InputSpace, approximator: str) -> FeatureMap:
+    low, high, periodic, transform = space.state_box(approximator)
+    return OnInput(make(low, high, periodic), transform, space.dim)
 
 
 def _per_dim(values, dims: int, key: str) -> list[int]:
@@ -242,57 +312,56 @@ def _per_dim(values, dims: int, key: str) -> list[int]:
         values = values * dims
     if len(values) != dims:
         raise ConfigError(
-            f"approximator.{key} needs 1 or {dims} entries (one per state dimension), got {values}"
+            f"approximator.{key} needs 1 or {dims} entries (one per input dimension), got {values}"
         )
     return values
 
 
-def _mlp(cfg, info):
-    return _head(cfg, _mlp_features(cfg, info), info.num_actions), "observation"
+def _mlp(cfg, space):
+    return _mlp_trunk(cfg, space)
 
 
-def _averaging_mlp(cfg, info):
+def _averaging_mlp(cfg, space):
     check_choice(cfg.output, "approximator.output", ("softmax", "normalized_relu"))
-    features = _mlp_features(cfg, info, output=cfg.output, temperature=cfg.temperature)
-    return _head(cfg, features, info.num_actions), "observation"
+    return _mlp_trunk(cfg, space, output=cfg.output, temperature=cfg.temperature)
 
 
-def _rbf(cfg, info):
-    def make(space):
-        dims = space.low.numel()
+def _rbf(cfg, space):
+    def make(low, high, periodic):
         width = None if cfg.width is None else check_positive(cfg.width, "approximator.width")
         return RBFGrid(
-            space.low,
-            space.high,
-            _per_dim(cfg.num_centers, dims, "num_centers"),
+            low,
+            high,
+            _per_dim(cfg.num_centers, low.numel(), "num_centers"),
             width=width,
-            periodic=space.periodic,
+            periodic=periodic,
             normalized=cfg.normalized,
         )
 
-    return _head(cfg, _state_features(make, info, "rbf"), info.num_actions), "observation"
+    return _grid_features(make, space, "rbf")
 
 
-def _fuzzy(cfg, info):
-    def make(space):
-        return FuzzyGrid(space.low, space.high, _per_dim(cfg.num_points, space.low.numel(), "num_points"))
+def _fuzzy(cfg, space):
+    def make(low, high, periodic):
+        return FuzzyGrid(low, high, _per_dim(cfg.num_points, low.numel(), "num_points"))
 
-    return _head(cfg, _state_features(make, info, "fuzzy"), info.num_actions), "observation"
-
-
-def _cmac(cfg, info):
-    def make(space):
-        return TileCoding(
-            space.low, space.high, _per_dim(cfg.tiles, space.low.numel(), "tiles"), int(cfg.tilings)
-        )
-
-    return _head(cfg, _state_features(make, info, "cmac"), info.num_actions), "observation"
+    return _grid_features(make, space, "fuzzy")
 
 
-def _one_hot(cfg, info):
+def _cmac(cfg, space):
+    def make(low, high, periodic):
+        return TileCoding(low, high, _per_dim(cfg.tiles, low.numel(), "tiles"), int(cfg.tilings))
+
+    return _grid_features(make, space, "cmac")
+
+
+def _one_hot(cfg, space):
+    info = space.info
     if info.num_states is None:
         raise ConfigError(f"approximator='one_hot' needs a finite env; {info.name!r} is not one")
-    return _head(cfg, OneHot(info.num_states), info.num_actions), "state"
+    if space.with_action:
+        raise ConfigError("approximator='one_hot' cannot read [state, action]: use it for Q(x, .) or V(x)")
+    return OneHot(info.num_states)
 
 
 APPROXIMATORS: dict[str, Callable] = {
@@ -305,71 +374,66 @@ APPROXIMATORS: dict[str, Callable] = {
 }
 
 
-def build_value_network(cfg_approximator, info: EnvInfo) -> TensorDictModule:
-    """``TensorDictModule(LinearQ(...), in_keys=[key], out_keys=["action_value"])`` for any approximator."""
+def build_features(cfg_approximator, info: EnvInfo, *, with_action: bool = False) -> tuple[FeatureMap, str]:
+    """phi for any approximator of the config, and the tensordict key it reads (observation or state)."""
     name = cfg_approximator.name
     if name not in APPROXIMATORS:
         raise ConfigError(f"approximator.name={name!r} is unknown; available: {sorted(APPROXIMATORS)}")
-    head, in_key = APPROXIMATORS[name](cfg_approximator, info)
+    features = APPROXIMATORS[name](cfg_approximator, InputSpace(info, with_action))
+    return features, "state" if name == "one_hot" else "observation"
+
+
+def build_q_network(cfg_approximator, info: EnvInfo) -> TensorDictModule:
+    """Q(x, u_j) = phi(x)^T theta_j for the M discrete actions: ``action_value`` (deck 000 slide 40)."""
+    features, in_key = build_features(cfg_approximator, info)
+    head = LinearQ(features, info.num_actions, **head_init(cfg_approximator))
     return TensorDictModule(head, in_keys=[in_key], out_keys=["action_value"])
 
 
-def build_greedy_policy(value_network: TensorDictModule) -> TensorDictSequential:
-    """h(x) = argmax_u Q(x, u) (deck 000 slide 36), writing ``action`` (an index)."""
-    return TensorDictSequential(value_network, QValueModule(action_space="categorical"))
+def build_state_value(cfg_approximator, info: EnvInfo) -> TensorDictModule:
+    """The critic V(x; theta) = phi(x)^T theta: ``state_value`` (deck 000 slide 48)."""
+    features, in_key = build_features(cfg_approximator, info)
+    return TensorDictModule(LinearV(features, **head_init(cfg_approximator)), [in_key], ["state_value"])
 
 
-def build_exploration(cfg_exploration, num_actions: int) -> EpsilonGreedy:
-    schedule = EpsilonSchedule(
-        cfg_exploration.schedule,
-        float(cfg_exploration.start),
-        float(cfg_exploration.end),
-        int(cfg_exploration.steps),
+class StateActionValue(nn.Module):
+    """Q(x, u) = phi([x, u])^T theta: a linear head on features of the observation and the action."""
+
+    def __init__(self, head: LinearV):
+        super().__init__()
+        self.head = head
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.head(torch.cat([observation, action.to(observation.dtype)], -1))
+
+
+def build_state_action_value(cfg_approximator, info: EnvInfo) -> TensorDictModule:
+    """The replay form's critic Q(x, u): ``state_action_value`` from (observation, action)."""
+    features, in_key = build_features(cfg_approximator, info, with_action=True)
+    head = LinearV(features, **head_init(cfg_approximator))
+    return TensorDictModule(StateActionValue(head), [in_key, "action"], ["state_action_value"])
+
+
+def build_actor(cfg_approximator, info: EnvInfo, *, squash: str = "clip") -> TensorDictModule:
+    """The actor h(x; vartheta) = phi(x)^T vartheta inside the action bounds, writing ``action``."""
+    if info.action_low is None:
+        raise ConfigError(f"an actor needs a continuous action space; env {info.name!r} has none")
+    features, in_key = build_features(cfg_approximator, info)
+    head = LinearPolicy(
+        features, info.action_low, info.action_high, squash=squash, **head_init(cfg_approximator)
     )
-    return EpsilonGreedy(num_actions, schedule)
+    return TensorDictModule(head, in_keys=[in_key], out_keys=["action"])
 
 
-TARGET_UPDATES = ("hard", "soft", "none")
 OPTIMIZERS = ("adam", "sgd")
 SAMPLERS = ("uniform", "prioritized")
 
 
-def build_loss(cfg_algo, value_network: TensorDictModule) -> ApproxQLoss:
-    check_choice(cfg_algo.name, "algo.name", ("approx_q",))
-    check_choice(cfg_algo["update"], "algo.update", UPDATES)
-    check_choice(cfg_algo.target, "algo.target", TARGETS)
-    check_choice(cfg_algo.trunk, "algo.trunk", TRUNK_MODES)
-    check_choice(cfg_algo.loss_function, "algo.loss_function", LOSS_FUNCTIONS)
-    check_choice(cfg_algo.target_update, "algo.target_update", TARGET_UPDATES)
-    check_choice(cfg_algo.reduction, "algo.reduction", REDUCTIONS)
-    if cfg_algo.double_q and cfg_algo.target_update == "none":
-        raise ConfigError("algo.double_q=true needs a target network: algo.target_update=hard or soft")
-    return ApproxQLoss(
-        value_network,
-        gamma=cfg_algo.gamma,
-        update=cfg_algo["update"],  # DictConfig.update is a method
-        target=cfg_algo.target,
-        delay_value=cfg_algo.target_update != "none",
-        double_q=cfg_algo.double_q,
-        trunk=cfg_algo.trunk,
-        loss_function=cfg_algo.loss_function,
-        reduction=cfg_algo.reduction,
-    )
-
-
-def build_target_updater(cfg_algo, loss: ApproxQLoss) -> HardUpdate | SoftUpdate | None:
-    """Hard copy every ``target_period`` updates, or Polyak averaging with ``tau``; None without a target."""
-    check_choice(cfg_algo.target_update, "algo.target_update", TARGET_UPDATES)
-    if cfg_algo.target_update == "hard":
-        if int(cfg_algo.target_period) < 1:
-            raise ConfigError(f"algo.target_period must be >= 1, got {cfg_algo.target_period}")
-        return HardUpdate(loss, value_network_update_interval=int(cfg_algo.target_period))
-    if cfg_algo.target_update == "soft":
-        tau = float(cfg_algo.tau)
-        if not 0.0 < tau <= 1.0:
-            raise ConfigError(f"algo.tau must be in (0, 1], got {cfg_algo.tau}")
-        return SoftUpdate(loss, tau=tau)
-    return None
+def make_optimizer(name: str, parameters, lr: float, key: str = "algo.optimizer") -> torch.optim.Optimizer:
+    """Adam, or plain SGD (the decks' gradient step), at learning rate ``lr``."""
+    check_choice(name, key, OPTIMIZERS)
+    parameters = list(parameters)
+    return torch.optim.Adam(parameters, lr=lr) if name == "adam" else torch.optim.SGD(parameters, lr=lr)
 
 
 class HeadTrunkOptimizer:
@@ -403,34 +467,11 @@ class HeadTrunkOptimizer:
             optimizer.load_state_dict(optimizer_state)
 
 
-def _make_optimizer(name: str, parameters, lr: float) -> torch.optim.Optimizer:
-    return torch.optim.Adam(parameters, lr=lr) if name == "adam" else torch.optim.SGD(parameters, lr=lr)
-
-
-def build_optimizer(cfg_algo, loss: ApproxQLoss) -> torch.optim.Optimizer | HeadTrunkOptimizer:
-    """One ``algo.optimizer`` at ``algo.lr``; with ``algo.head_optimizer`` / ``algo.head_lr`` set, the
-    head theta gets its own optimizer and learning rate (:class:`HeadTrunkOptimizer`)."""
-    check_choice(cfg_algo.optimizer, "algo.optimizer", OPTIMIZERS)
-    lr = check_positive(cfg_algo.lr, "algo.lr")
-    head_name, head_lr = cfg_algo.get("head_optimizer"), cfg_algo.get("head_lr")
-    if head_name is None and head_lr is None:
-        return _make_optimizer(cfg_algo.optimizer, list(loss.parameters()), lr)
-    head_name = cfg_algo.optimizer if head_name is None else head_name
-    check_choice(head_name, "algo.head_optimizer", OPTIMIZERS)
-    head_lr = lr if head_lr is None else check_positive(head_lr, "algo.head_lr")
-    head, trunk = [], []
-    for name, parameter in loss.named_parameters():
-        (trunk if "features" in name.split(".") else head).append(parameter)
-    return HeadTrunkOptimizer(
-        _make_optimizer(head_name, head, head_lr),
-        _make_optimizer(cfg_algo.optimizer, trunk, lr) if trunk else None,
-    )
-
-
 def build_replay_buffer(cfg_algo, device: str = "cpu") -> ReplayBuffer:
     """Uniform experience replay (deck 000 slide 44): ``buffer_size`` transitions, ``batch_size`` per sample."""
-    check_choice(cfg_algo.sampler, "algo.sampler", SAMPLERS)
-    if cfg_algo.sampler == "prioritized":
+    sampler = cfg_algo.get("sampler", "uniform")
+    check_choice(sampler, "algo.sampler", SAMPLERS)
+    if sampler == "prioritized":
         raise ConfigError(
             "algo.sampler='prioritized' is unavailable: TorchRL's PrioritizedSampler needs its compiled "
             "extension, which does not load on this torch build; use algo.sampler=uniform"
@@ -450,22 +491,3 @@ def parameter_norm(module: nn.Module) -> float:
     """||theta||_2 over all trainable parameters (grows without bound when the update diverges)."""
     total = sum(float(p.detach().pow(2).sum()) for p in module.parameters() if p.requires_grad)
     return math.sqrt(total)
-
-
-__all__ = [
-    "APPROXIMATORS",
-    "EnvInfo",
-    "HeadTrunkOptimizer",
-    "STATE_SPACES",
-    "StateSpace",
-    "build_env",
-    "build_exploration",
-    "build_greedy_policy",
-    "build_loss",
-    "build_optimizer",
-    "build_replay_buffer",
-    "build_target_updater",
-    "build_value_network",
-    "env_info",
-    "parameter_norm",
-]

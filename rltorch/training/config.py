@@ -5,8 +5,12 @@ extend them (``defaults: [/schema/<group>/<name>@_here_]``), so an unknown key, 
 fails at composition with Hydra's one-line error naming the key. ``train()`` accepts any
 OmegaConf node of this shape (a composed Hydra config or ``OmegaConf.structured(Config)``).
 
-Groups: ``env``, ``algo``, ``approximator`` (one schema per kind, so ``approximator=rbf`` only
-accepts RBF keys), ``logger``, and ``experiment`` presets (``# @package _global_`` files).
+Groups: ``env``, ``algo`` (one schema per algorithm, so ``algo=actor_critic`` only accepts the
+actor-critic's keys), ``approximator`` (the value function; one schema per kind, so
+``approximator=rbf`` only accepts RBF keys), ``actor`` (the actor-critics' policy, the same
+schemas), ``logger``, and ``experiment`` presets (``# @package _global_`` files).
+
+This module imports no torch: ``--help``, ``--cfg job`` and composition errors answer at once.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ class ExplorationConfig:
 class ApproxQConfig:
     """Approximate Q-learning with experience replay (deck 000 slides 36-45)."""
 
-    name: str = "approx_q"  # the algorithm; approx_q is the only one for now
+    name: str = "approx_q"  # the algorithm (one of ALGORITHM_SCHEMAS)
     update: str = "standard"  # standard (gradient rule, slide 41) | averaging (deck 001, normalized phi)
     target: str = "q_learning"  # q_learning (max_u') | sarsa (u' ~ behaviour policy) | expected_sarsa
     gamma: float = 0.98  # discount factor
@@ -63,6 +67,83 @@ class ApproxQConfig:
     trunk: str = "standard"  # learned trunk under update=averaging: frozen | averaging | standard
     grad_clip: float | None = 10.0  # max global gradient norm; null disables clipping
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+
+
+@dataclass
+class SigmaConfig(ExplorationConfig):
+    """The Gaussian exploration std sigma_k (slide 50), as a fraction of the action half-range
+    (high - low) / 2, following the same schedules as epsilon."""
+
+    schedule: str = "constant"
+    start: float = 0.3
+    end: float = 0.05
+    steps: int = 100_000
+
+
+@dataclass
+class ActorCriticConfig:
+    """Deck 000's Gaussian-exploration actor-critic, online (slides 47-52).
+
+    u_k = clip(h(x_k) + N(0, sigma_k^2)); Delta_k = r_{k+1} + gamma V(x_{k+1}) - V(x_k) (zero
+    bootstrap at termination only); critic theta <- theta + alpha_critic Delta_k dV/dtheta (or the
+    averaging rule); actor vartheta <- vartheta + alpha_actor [u_k - h(x_k)] w_k dh/dvartheta with
+    w_k = Delta_k (deck), [Delta_k > 0] (CACLA) or repeated ceil(Delta_k / sqrt(var_k)) times
+    (CACLA+Var). One update per collector batch, on all env copies at once (env.num_envs = 1
+    and frames_per_batch = 1 is the lecture's algorithm exactly). The critic approximator is the
+    ``approximator`` group, the actor's the ``actor`` group.
+    """
+
+    name: str = "actor_critic"  # the algorithm (one of ALGORITHM_SCHEMAS)
+    actor_rule: str = "deck"  # deck (w = Delta, slide 51) | cacla (w = [Delta > 0]) | cacla_var (repeat ceil(Delta / sqrt(var)) times)
+    critic_update: str = (
+        "standard"  # standard (gradient rule, slide 49) | averaging (deck 001; normalized critic features)
+    )
+    estimator: str = "td0"  # td0 (slide 52) | td_lambda (TorchRL's TD(lambda) over each copy's frames_per_batch / num_envs steps)
+    lmbda: float = 0.9  # lambda of estimator=td_lambda
+    gamma: float = 0.98  # discount factor
+    reward_scale: float = 0.1  # learn on r * reward_scale
+    critic_lr: float = 1e-3  # alpha_critic (slide 52: actor and critic have their own rates)
+    actor_lr: float = 1e-3  # alpha_actor
+    optimizer: str = "adam"  # adam | sgd (sgd is the deck's plain gradient step)
+    actor_squash: str = (
+        "clip"  # clip (h = phi^T vartheta, clipped when acting) | tanh (h = mid + half tanh(phi^T vartheta))
+    )
+    var_beta: float = 0.001  # CACLA+Var: var <- (1 - beta) var + beta Delta^2
+    var_init: float = 1.0  # CACLA+Var: var_0
+    max_repeats: int = 20  # CACLA+Var: cap on ceil(Delta / sqrt(var)) per update
+    frames_per_batch: int = 16  # env steps per update over all copies (num_envs x steps per copy)
+    learning_starts: int = 0  # env steps of uniformly random actions before the first update
+    grad_clip: float | None = 10.0  # max global gradient norm per network; null disables clipping
+    exploration: SigmaConfig = field(default_factory=SigmaConfig)
+
+
+@dataclass
+class ReplayActorCriticConfig:
+    """The replay (off-policy) form: a Q-critic Q(x, u), the actor moved along dQ/du (DDPG / TD3).
+
+    TorchRL's ``DDPGLoss`` or ``TD3Loss`` on minibatches from a uniform replay buffer, target
+    networks by Polyak averaging, the same Gaussian exploration and approximators as the online
+    actor-critic (the critic reads [state, action]).
+    """
+
+    name: str = "actor_critic_replay"  # the algorithm (one of ALGORITHM_SCHEMAS)
+    loss: str = "td3"  # ddpg (DDPGLoss) | td3 (TD3Loss: twin critics, target smoothing, delayed actor)
+    gamma: float = 0.98  # discount factor
+    reward_scale: float = 0.1  # learn on r * reward_scale
+    critic_lr: float = 1e-3  # critic learning rate (Adam)
+    actor_lr: float = 1e-3  # actor learning rate (Adam)
+    actor_squash: str = "tanh"  # tanh | clip (see algo=actor_critic)
+    batch_size: int = 256  # transitions per update
+    buffer_size: int = 200_000  # replay buffer capacity (transitions)
+    learning_starts: int = 1_000  # env steps of uniformly random actions before the first update
+    updates_per_step: float = 1.0  # gradient updates per env step (fractions accumulate across batches)
+    frames_per_batch: int = 16  # env steps per collector batch (over all copies) between update rounds
+    tau: float = 0.005  # Polyak factor of the target networks
+    policy_delay: int = 2  # td3: actor and target updates every policy_delay critic updates
+    policy_noise: float = 0.2  # td3: target smoothing noise std (fraction of the action half-range)
+    noise_clip: float = 0.5  # td3: clip of the smoothing noise (fraction of the action half-range)
+    grad_clip: float | None = None  # max global gradient norm per network; null disables clipping
+    exploration: SigmaConfig = field(default_factory=lambda: SigmaConfig(start=0.1))
 
 
 @dataclass
@@ -168,12 +249,19 @@ class Config:
     resume: str | None = None  # a run directory to continue (its saved config is used); null starts a new run
     train: TrainConfig = field(default_factory=TrainConfig)
     env: EnvConfig = MISSING
-    algo: ApproxQConfig = MISSING
-    approximator: Any = MISSING  # one of APPROXIMATOR_SCHEMAS, chosen by the approximator group
+    algo: Any = MISSING  # one of ALGORITHM_SCHEMAS, chosen by the algo group
+    approximator: Any = MISSING  # the value function (Q, or the critic V / Q): one of APPROXIMATOR_SCHEMAS
+    actor: Any = None  # the policy h(x) of the actor-critics: one of APPROXIMATOR_SCHEMAS (group actor)
     logger: LoggerConfig = MISSING
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
 
+
+ALGORITHM_SCHEMAS: dict[str, type] = {
+    "approx_q": ApproxQConfig,
+    "actor_critic": ActorCriticConfig,
+    "actor_critic_replay": ReplayActorCriticConfig,
+}
 
 APPROXIMATOR_SCHEMAS: dict[str, type[ApproximatorConfig]] = {
     "mlp": MLPConfig,
@@ -191,7 +279,42 @@ def register_configs() -> None:
     store = ConfigStore.instance()
     store.store(name="base_config", node=Config)
     store.store(group="schema/env", name="env", node=EnvConfig)
-    store.store(group="schema/algo", name="approx_q", node=ApproxQConfig)
+    for name, schema in ALGORITHM_SCHEMAS.items():
+        store.store(group="schema/algo", name=name, node=schema)
     store.store(group="schema/logger", name="logger", node=LoggerConfig)
     for name, schema in APPROXIMATOR_SCHEMAS.items():
         store.store(group="schema/approximator", name=name, node=schema)
+
+
+def typed_config(loaded, source: str = "config"):
+    """A saved config (``<run_dir>/config.yaml``) merged into the schemas its names select.
+
+    Raises ConfigError naming ``source`` for an unknown algorithm or approximator or a value
+    that does not fit its schema.
+    """
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    from rltorch.errors import ConfigError
+
+    def schema(key: str, registry: dict, optional: bool = False):
+        name = OmegaConf.select(loaded, f"{key}.name")
+        if name is None and optional:
+            return None
+        if name not in registry:
+            raise ConfigError(f"{source}: {key}.name={name!r} is unknown; available: {sorted(registry)}")
+        return registry[name]()
+
+    structured = OmegaConf.structured(
+        Config(
+            env=EnvConfig(),
+            algo=schema("algo", ALGORITHM_SCHEMAS),
+            approximator=schema("approximator", APPROXIMATOR_SCHEMAS),
+            actor=schema("actor", APPROXIMATOR_SCHEMAS, optional=True),
+            logger=LoggerConfig(),
+        )
+    )
+    try:
+        return OmegaConf.merge(structured, loaded)
+    except OmegaConfBaseException as error:
+        raise ConfigError(f"{source} does not fit the config schema: {str(error).splitlines()[0]}") from None

@@ -1,4 +1,4 @@
-"""Epsilon-greedy exploration as a TorchRL policy module (deck 000 slide 42).
+"""Exploration as TorchRL policy modules: epsilon-greedy (deck 000 slide 27) and Gaussian (slide 50).
 
 With probability eps_k the action is drawn uniformly from the M discrete actions, otherwise it
 is the greedy argmax_u Q(x, u) that ``QValueModule`` wrote. eps_k follows one of the schedules
@@ -17,7 +17,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 from rltorch.errors import ConfigError
 from rltorch.exploration import SCHEDULES, EpsilonSchedule
 
-__all__ = ["SCHEDULES", "EpsilonGreedy"]
+__all__ = ["SCHEDULES", "EpsilonGreedy", "GaussianExploration"]
 
 
 class EpsilonGreedy(TensorDictModuleBase):
@@ -54,4 +54,44 @@ class EpsilonGreedy(TensorDictModuleBase):
             random_action = torch.randint(self.num_actions, action.shape, device=action.device)
             tensordict.set(self.action_key, torch.where(explore, random_action, action))
         tensordict.set("epsilon", torch.full(tensordict.batch_size, eps, device=tensordict.device))
+        return tensordict
+
+
+class GaussianExploration(TensorDictModuleBase):
+    """u_k = clip(h(x_k) + sigma_k (high - low) / 2 * N(0, I), low, high) (deck 000 slide 50).
+
+    sigma_k is a fraction of the action half-range and follows an :class:`EpsilonSchedule`
+    (constant, or decaying: linear, exponential, glie) over env steps; like :class:`EpsilonGreedy`
+    it explores only under ``ExplorationType.RANDOM``, keeps its step count in a buffer
+    (checkpointed), and :meth:`step` advances it. Each action dimension gets its own noise.
+    """
+
+    def __init__(self, action_low, action_high, schedule: EpsilonSchedule, action_key: str = "action"):
+        super().__init__()
+        low = torch.as_tensor(action_low, dtype=torch.float32).reshape(-1)
+        high = torch.as_tensor(action_high, dtype=torch.float32).reshape(-1)
+        if low.shape != high.shape or not (high > low).all():
+            raise ConfigError(f"action bounds need low < high, got low={low.tolist()} high={high.tolist()}")
+        self.schedule = schedule
+        self.action_key = action_key
+        self.in_keys = [action_key]
+        self.out_keys = [action_key]
+        self.register_buffer("low", low)
+        self.register_buffer("high", high)
+        self.register_buffer("env_steps", torch.zeros((), dtype=torch.int64))
+
+    @property
+    def sigma(self) -> float:
+        return float(self.schedule(int(self.env_steps)))
+
+    def step(self, frames: int = 1) -> None:
+        self.env_steps += int(frames)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        sigma = self.sigma
+        if exploration_type() in (ExplorationType.RANDOM, None) and sigma > 0:
+            action = tensordict.get(self.action_key)
+            low, high = self.low.to(action), self.high.to(action)
+            noise = torch.randn_like(action) * (sigma * 0.5 * (high - low))
+            tensordict.set(self.action_key, torch.clamp(action + noise, low, high))
         return tensordict

@@ -1,15 +1,14 @@
-"""The training loop: ``train(cfg, run_dir) -> summary`` (approximate Q-learning with replay).
+"""The training loop: ``train(cfg, run_dir) -> summary``, the same for every algorithm.
 
-Deck 000 slides 41-44 with TorchRL's parts: a ``Collector`` steps the env copies with the
-epsilon-greedy policy; each batch of transitions goes into a uniform ``ReplayBuffer``; then
-``updates_per_step * frames`` gradient steps of the objective (the standard update
-theta <- theta + alpha [r + gamma max_u' Q(x', u'; theta^-) - Q(x, u; theta)] dQ/dtheta, or the
-averaging update) on sampled minibatches, each followed by the target-network update (hard
-copy or Polyak). Greedy evaluations, checkpoints and logs run on env-step schedules.
+collect -> (replay) -> algorithm.update -> evaluate / checkpoint / log. A TorchRL ``Collector``
+steps the env copies with the algorithm's acting policy; each batch's transitions go into the
+algorithm's replay buffer (and ``num_updates`` minibatches are sampled from it) or, for online
+learners, are learned from once. Evaluations of the algorithm's ``eval_policy``, checkpoints and
+logs run on env-step schedules. The loop knows nothing of the algorithm, the approximator or the
+env beyond what :class:`~rltorch.algorithms.base.Algorithm` and :mod:`builders` hand it.
 
-The loop knows nothing of the approximator or the env beyond what :mod:`builders` hands it.
-Callable from notebooks and benchmarks: ``train(OmegaConf.structured(Config), "runs/x")`` (with
-the groups filled in), or compose the Hydra config with ``compose_config(overrides)``.
+Callable from notebooks and benchmarks: compose the Hydra config with ``compose_config(overrides)``
+and call ``train(cfg, "runs/x")``.
 """
 
 from __future__ import annotations
@@ -24,41 +23,18 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
-from omegaconf.errors import OmegaConfBaseException
-from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.data import ReplayBuffer
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType
-from torchrl.objectives import HardUpdate, SoftUpdate
 
+from rltorch.algorithms import algorithm_class
+from rltorch.algorithms.base import Algorithm
 from rltorch.errors import ConfigError
-from rltorch.objectives import ApproxQLoss
-from rltorch.plots import figure_to_array, state_grid, value_policy_figure
 from rltorch.training import checkpoint as ckpt
-from rltorch.training.builders import (
-    EnvInfo,
-    build_env,
-    build_exploration,
-    build_greedy_policy,
-    build_loss,
-    build_optimizer,
-    build_replay_buffer,
-    build_target_updater,
-    build_value_network,
-    env_info,
-    parameter_norm,
-)
-from rltorch.training.config import (
-    APPROXIMATOR_SCHEMAS,
-    ApproxQConfig,
-    Config,
-    EnvConfig,
-    LoggerConfig,
-)
+from rltorch.training.builders import EnvInfo, build_env, env_info, parameter_norm
+from rltorch.training.config import typed_config
 from rltorch.training.evaluation import EvalResult, evaluate
-from rltorch.training.exploration import EpsilonGreedy
 from rltorch.training.logging import RunLogger, config_markdown
 
 log = logging.getLogger("rltorch.train")
@@ -75,52 +51,18 @@ class Parts:
     env: TransformedEnv
     eval_env: TransformedEnv
     info: EnvInfo
-    value_network: TensorDictModule
-    greedy_policy: TensorDictSequential
-    exploration: EpsilonGreedy
-    policy: TensorDictSequential
-    loss: ApproxQLoss
-    optimizer: torch.optim.Optimizer
-    target_updater: HardUpdate | SoftUpdate | None
-    replay_buffer: ReplayBuffer
-    replay_keys: list
+    algorithm: Algorithm
 
 
 def build_parts(cfg, *, env_seed: int) -> Parts:
     device = cfg.train.device
-    env = build_env(cfg.env, seed=env_seed, device=device)
+    cls = algorithm_class(cfg.algo.name)
+    kind = {"discrete": cls.discrete_actions, "algorithm": cfg.algo.name, "device": device}
+    env = build_env(cfg.env, seed=env_seed, **kind)
     info = env_info(cfg.env, env)
-    eval_env = build_env(cfg.env, num_envs=cfg.eval.episodes, seed=cfg.eval.seed, device=device)
-    value_network = build_value_network(cfg.approximator, info).to(device)
-    greedy_policy = build_greedy_policy(value_network)
-    exploration = build_exploration(cfg.algo.exploration, info.num_actions).to(device)
-    policy = TensorDictSequential(greedy_policy, exploration)
-    loss = build_loss(cfg.algo, value_network)
-    in_key = value_network.in_keys[0]
-    replay_keys = [
-        in_key,
-        "action",
-        ("next", in_key),
-        ("next", "reward"),
-        ("next", "terminated"),
-        ("next", "done"),
-    ]
-    if cfg.algo.target == "sarsa":
-        replay_keys.append(("next", "action"))
-    return Parts(
-        env=env,
-        eval_env=eval_env,
-        info=info,
-        value_network=value_network,
-        greedy_policy=greedy_policy,
-        exploration=exploration,
-        policy=policy,
-        loss=loss,
-        optimizer=build_optimizer(cfg.algo, loss),
-        target_updater=build_target_updater(cfg.algo, loss),
-        replay_buffer=build_replay_buffer(cfg.algo, device),
-        replay_keys=replay_keys,
-    )
+    eval_env = build_env(cfg.env, num_envs=cfg.eval.episodes, seed=cfg.eval.seed, **kind)
+    algorithm = cls(cfg, info).to(device)
+    return Parts(env=env, eval_env=eval_env, info=info, algorithm=algorithm)
 
 
 def _check_schedule(cfg) -> None:
@@ -132,8 +74,9 @@ def _check_schedule(cfg) -> None:
             f"algo.frames_per_batch ({algo.frames_per_batch}) must be a positive multiple of env.num_envs "
             f"({cfg.env.num_envs})"
         )
-    if float(algo.updates_per_step) < 0 or not math.isfinite(float(algo.updates_per_step)):
-        raise ConfigError(f"algo.updates_per_step must be a finite number >= 0, got {algo.updates_per_step}")
+    rate = algo.get("updates_per_step", 1.0)
+    if float(rate) < 0 or not math.isfinite(float(rate)):
+        raise ConfigError(f"algo.updates_per_step must be a finite number >= 0, got {rate}")
     if int(cfg.eval.episodes) < 1:
         raise ConfigError(f"eval.episodes must be >= 1, got {cfg.eval.episodes}")
     for key in (
@@ -145,33 +88,8 @@ def _check_schedule(cfg) -> None:
         "logger.video_every",
         "algo.learning_starts",
     ):
-        if int(OmegaConf.select(cfg, key)) < 0:
+        if int(OmegaConf.select(cfg, key, default=0)) < 0:
             raise ConfigError(f"{key} must be >= 0, got {OmegaConf.select(cfg, key)}")
-
-
-# ---------------------------------------------------------------------------------------------
-# state that a checkpoint carries
-
-
-def _replay_state(buffer: ReplayBuffer) -> dict:
-    size = len(buffer)
-    data = {}
-    if size:
-        stored = buffer.storage._storage[:size]
-        data = {key: value.cpu() for key, value in stored.flatten_keys("/").items(True, True)}
-    return {"size": size, "data": data, "writer": dict(buffer._writer.state_dict())}
-
-
-def _load_replay_state(buffer: ReplayBuffer, state: dict) -> None:
-    size = int(state["size"])
-    if size:
-        data = TensorDict(state["data"], batch_size=[size]).unflatten_keys("/")
-        buffer.extend(data)
-    buffer._writer.load_state_dict(state["writer"])
-
-
-def _set_replay_keys(batch: TensorDictBase, keys: list) -> TensorDictBase:
-    return batch.select(*keys).reshape(-1)
 
 
 @dataclass
@@ -207,11 +125,11 @@ class Run:
         self.segment_eval_time = 0.0
         self.rate_clock = (time.perf_counter(), counters.env_steps, counters.updates)
         self.window: dict[str, torch.Tensor] = {}
-        self.window_updates = 0
+        self.window_counts: dict[str, int] = {}
         self.last_eval: EvalResult | None = None
         self.last_eval_step = -1
         self.diverged: dict | None = None
-        self.trainable = [p for p in parts.loss.parameters() if p.requires_grad]
+        self.trainable = [p for p in parts.algorithm.parameters() if p.requires_grad]
         shape = parts.env.batch_size
         self.episode_return = torch.zeros(shape)
         self.episode_length = torch.zeros(shape, dtype=torch.long)
@@ -247,45 +165,14 @@ class Run:
             self.logger.scalars({"train/episode_return": value}, self.counters.env_steps)
         return finished
 
-    def add_next_actions(self, transitions: TensorDictBase) -> None:
-        """SARSA's u' for replay: drawn from the current behaviour policy at x' (the on-policy target)."""
-        in_key = self.parts.value_network.in_keys[0]
-        with torch.no_grad():
-            probe = TensorDict({in_key: transitions.get(("next", in_key))}, batch_size=transitions.batch_size)
-            self.parts.policy(probe)
-        transitions.set(("next", "action"), probe.get("action"))
-
     # -- learning -------------------------------------------------------------------------------
-    def update(self, count: int) -> None:
-        parts, algo = self.parts, self.cfg.algo
-        grad_clip = algo.grad_clip
-        needs_epsilon = algo.target == "expected_sarsa"
+    def learn(self, data: TensorDictBase, count: int) -> None:
+        """``count`` updates: on replayed minibatches, or (online learners) on ``data`` itself."""
+        algorithm = self.parts.algorithm
+        buffer = algorithm.replay_buffer
         sums: dict[str, torch.Tensor] = {}
         for _ in range(count):
-            sample = parts.replay_buffer.sample()
-            if needs_epsilon:
-                sample.set("epsilon", torch.full(sample.batch_size, parts.exploration.epsilon))
-            out = parts.loss(sample)
-            loss_terms = {key: value for key, value in out.items() if key.startswith("loss_")}
-            total = sum(loss_terms.values())
-            parts.optimizer.zero_grad(set_to_none=True)
-            total.backward()
-            if grad_clip is not None:
-                grad_norm = torch.nn.utils.clip_grad_norm_(self.trainable, float(grad_clip))
-            else:
-                grad_norm = torch.linalg.vector_norm(
-                    torch.stack([p.grad.norm() for p in self.trainable if p.grad is not None])
-                )
-            parts.optimizer.step()
-            if parts.target_updater is not None:
-                parts.target_updater.step()
-            stats = {
-                **loss_terms,
-                "td_error": out["td_error"],
-                "q_mean": out["q_mean"],
-                "target_mean": out["target_mean"],
-                "grad_norm": grad_norm,
-            }
+            stats = algorithm.update(buffer.sample() if buffer is not None else data)
             for key, value in stats.items():
                 value = value.detach()
                 sums[key] = sums[key] + value if key in sums else value
@@ -293,7 +180,7 @@ class Run:
         if count:
             for key, value in sums.items():
                 self.window[key] = self.window.get(key, 0.0) + value
-            self.window_updates += count
+                self.window_counts[key] = self.window_counts.get(key, 0) + count
             self.check_finite(sums)
 
     def check_finite(self, sums: dict[str, torch.Tensor]) -> None:
@@ -312,24 +199,27 @@ class Run:
         now, steps0, updates0 = self.rate_clock
         elapsed = max(time.perf_counter() - now, 1e-9)
         step = self.counters.env_steps
+        algorithm = self.parts.algorithm
         values = {
-            "charts/epsilon": self.parts.exploration.epsilon,
+            **algorithm.scalars(),
             "charts/env_steps_per_s": (step - steps0) / elapsed,
             "charts/updates_per_s": (self.counters.updates - updates0) / elapsed,
-            "charts/buffer_size": float(len(self.parts.replay_buffer)),
-            "diagnostics/param_norm": parameter_norm(self.parts.loss.value_network),
         }
-        if self.window_updates:
-            for key, value in self.window.items():
-                mean = float(value) / self.window_updates
-                if key.startswith("loss_"):
-                    values[f"losses/{key}"] = mean
-                elif key == "grad_norm":
-                    values["diagnostics/grad_norm"] = mean
-                else:
-                    values[f"values/{key}"] = mean
+        networks = algorithm.networks()
+        values["diagnostics/param_norm"] = math.sqrt(sum(parameter_norm(m) ** 2 for m in networks.values()))
+        if len(networks) > 1:
+            for name, module in networks.items():
+                values[f"diagnostics/param_norm_{name}"] = parameter_norm(module)
+        for key, value in self.window.items():
+            mean = float(value) / self.window_counts[key]
+            if key.startswith("loss_"):
+                values[f"losses/{key}"] = mean
+            elif key.startswith("grad_norm"):
+                values[f"diagnostics/{key}"] = mean
+            else:
+                values[f"values/{key}"] = mean
         self.logger.scalars(values, step)
-        self.window, self.window_updates = {}, 0
+        self.window, self.window_counts = {}, {}
         self.rate_clock = (time.perf_counter(), step, self.counters.updates)
 
     def log_surfaces(self) -> None:
@@ -339,6 +229,8 @@ class Run:
             device=self.cfg.train.device,
         )
         if figure is not None:
+            from rltorch.plots import figure_to_array
+
             self.logger.image("surfaces/value_policy", figure_to_array(figure), self.counters.env_steps)
 
     # -- evaluation -----------------------------------------------------------------------------
@@ -347,7 +239,7 @@ class Run:
         render = self.parts.info.state.render if self.parts.info.state is not None else None
         result = evaluate(
             self.parts.eval_env,
-            self.parts.greedy_policy,
+            self.parts.algorithm.eval_policy,
             max_steps=self.parts.info.max_steps,
             seed=self.cfg.eval.seed,
             keep_observations=video and render is not None,
@@ -391,11 +283,7 @@ class Run:
         counters.eval_wall_time_s = self.eval_time()
         return {
             "counters": counters.as_dict(),
-            "loss": parts.loss.state_dict(),
-            "optimizer": parts.optimizer.state_dict(),
-            "exploration": parts.exploration.state_dict(),
-            "target_updater": {"counter": int(getattr(parts.target_updater, "counter", 0))},
-            "replay": _replay_state(parts.replay_buffer),
+            "algorithm": parts.algorithm.checkpoint_state(),
             "rng": {"torch": torch.get_rng_state()},
             "eval_history": list(self.eval_history),
         }
@@ -408,21 +296,26 @@ class Run:
 
 
 def surface_figure(parts: Parts, *, title: str | None = None, device: str = "cpu", points: int = 61):
-    """max_u Q(x, u) and the greedy action over a 2-D physical state space (deck 000 slide 55).
+    """The value (V, or max_u Q) and the policy's action over a 2-D physical state space (deck 000
+    slide 55: the critic and actor surfaces).
 
-    None when the env has no 2-D state box or no continuous action grid to show.
+    None when the env has no 2-D state box or the algorithm no continuous action to show.
     """
-    info = parts.info
-    space = info.state
-    if space is None or space.to_observation is None or space.low.numel() != 2 or info.action_values is None:
+    from rltorch.plots import state_grid, value_policy_figure
+
+    space = parts.info.state
+    if space is None or space.to_observation is None or space.low.numel() != 2:
         return None
     axis0, axis1, states = state_grid(space.low, space.high, points)
     with torch.no_grad():
         observations = space.to_observation(states).to(device)
-        q = parts.value_network.module(observations).cpu()
-    value, greedy = q.max(-1)
-    policy = info.action_values[greedy, 0]
-    return value_policy_figure(axis0, axis1, value, policy, names=space.names, title=title)
+        surfaces = parts.algorithm.value_and_action(observations)
+    if surfaces is None:
+        return None
+    value, action = surfaces
+    return value_policy_figure(
+        axis0, axis1, value.cpu(), action[..., 0].cpu(), names=space.names, title=title
+    )
 
 
 def load_run(run_dir: str | Path) -> tuple[DictConfig, Parts]:
@@ -439,12 +332,7 @@ def load_run(run_dir: str | Path) -> tuple[DictConfig, Parts]:
 def restore(parts: Parts, state: dict, path: Path) -> tuple[Counters, list[dict]]:
     """Loads a checkpoint's state into freshly built parts (a mismatch is a ConfigError naming the file)."""
     try:
-        parts.loss.load_state_dict(state["loss"])
-        parts.optimizer.load_state_dict(state["optimizer"])
-        parts.exploration.load_state_dict(state["exploration"])
-        if isinstance(parts.target_updater, HardUpdate):
-            parts.target_updater.counter = int(state["target_updater"]["counter"])
-        _load_replay_state(parts.replay_buffer, state["replay"])
+        parts.algorithm.load_checkpoint_state(state["algorithm"])
         torch.set_rng_state(state["rng"]["torch"])
         counters = Counters(**state["counters"])
     except (KeyError, RuntimeError, ValueError, TypeError) as error:
@@ -471,24 +359,7 @@ def load_run_config(run_dir: str | Path) -> DictConfig:
     path = Path(run_dir) / CONFIG_FILE
     if not path.is_file():
         raise ConfigError(f"resume={str(run_dir)!r}: {path} does not exist (not an rltorch run directory)")
-    loaded = OmegaConf.load(path)
-    name = OmegaConf.select(loaded, "approximator.name")
-    if name not in APPROXIMATOR_SCHEMAS:
-        raise ConfigError(
-            f"{path}: approximator.name={name!r} is unknown; available: {sorted(APPROXIMATOR_SCHEMAS)}"
-        )
-    schema = OmegaConf.structured(
-        Config(
-            env=EnvConfig(),
-            algo=ApproxQConfig(),
-            approximator=APPROXIMATOR_SCHEMAS[name](),
-            logger=LoggerConfig(),
-        )
-    )
-    try:
-        return OmegaConf.merge(schema, loaded)
-    except OmegaConfBaseException as error:
-        raise ConfigError(f"{path} does not fit the config schema: {str(error).splitlines()[0]}") from None
+    return typed_config(OmegaConf.load(path), str(path))
 
 
 def write_json_atomic(path: Path, payload: dict) -> None:
@@ -559,13 +430,13 @@ def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
 
 def _loop(run: Run) -> dict:
     cfg, parts, counters = run.cfg, run.parts, run.counters
-    algo = cfg.algo
+    algorithm = parts.algorithm
     total_steps = int(cfg.train.total_steps)
-    random_frames = max(int(algo.learning_starts) - counters.env_steps, 0)
+    random_frames = max(algorithm.learning_starts - counters.env_steps, 0)
     collector = Collector(
         parts.env,
-        parts.policy,
-        frames_per_batch=int(algo.frames_per_batch),
+        algorithm.acting_policy,
+        frames_per_batch=algorithm.frames_per_batch,
         total_frames=-1,
         init_random_frames=random_frames or None,
         exploration_type=ExplorationType.RANDOM,
@@ -579,24 +450,16 @@ def _loop(run: Run) -> dict:
             previous = counters.env_steps
             frames = batch.numel()
             counters.env_steps += frames
-            parts.exploration.step(frames)
+            algorithm.observe(frames)
             run.record_episodes(batch)
-            transitions = _set_replay_keys(batch, [k for k in parts.replay_keys if k != ("next", "action")])
-            if float(algo.reward_scale) != 1.0:
-                transitions.set(
-                    ("next", "reward"), transitions.get(("next", "reward")) * float(algo.reward_scale)
-                )
-            if algo.target == "sarsa":
-                run.add_next_actions(transitions)
-            parts.replay_buffer.extend(transitions)
-
-            if counters.env_steps >= int(algo.learning_starts) and len(parts.replay_buffer) >= int(
-                algo.batch_size
-            ):
-                counters.update_credit += float(algo.updates_per_step) * frames
-                count = int(counters.update_credit)
-                counters.update_credit -= count
-                run.update(count)
+            data = algorithm.transitions(batch)
+            if algorithm.replay_buffer is not None:
+                algorithm.replay_buffer.extend(data)
+            count, counters.update_credit = algorithm.num_updates(
+                frames, counters.env_steps, counters.update_credit
+            )
+            if count:
+                run.learn(data, count)
                 collector.update_policy_weights_()
             step = counters.env_steps
             if run.diverged is not None:
@@ -604,7 +467,8 @@ def _loop(run: Run) -> dict:
             if _due(step, previous, int(cfg.logger.scalars_every)):
                 run.log_scalars()
             if _due(step, previous, int(cfg.logger.histograms_every)):
-                run.logger.histograms(parts.loss.value_network, step)
+                for name, module in algorithm.networks().items():
+                    run.logger.histograms(module, step, prefix=f"params/{name}")
             if _due(step, previous, int(cfg.logger.surfaces_every)):
                 eval_start = time.perf_counter()
                 run.log_surfaces()
@@ -614,7 +478,11 @@ def _loop(run: Run) -> dict:
                 result = run.evaluate(video=video)
                 if stop_return is not None and result.return_mean >= float(stop_return):
                     stopped_early = True
-            postfix = {"eps": f"{parts.exploration.epsilon:.2f}"}
+            postfix = {
+                key.split("/")[-1]: f"{value:.2f}"
+                for key, value in algorithm.scalars().items()
+                if key in ("charts/epsilon", "charts/sigma")
+            }
             if run.last_eval is not None:
                 postfix["eval"] = f"{run.last_eval.return_mean:.1f}"
             run.logger.advance(frames, **postfix)
@@ -642,9 +510,10 @@ def _loop(run: Run) -> dict:
     eval_wall = run.eval_time()
     return {
         "experiment": cfg.experiment,
-        "algo": algo.name,
+        "algo": cfg.algo.name,
         "env": cfg.env.name,
         "approximator": cfg.approximator.name,
+        "actor": None if cfg.get("actor") is None else cfg.actor.name,
         "seed": int(cfg.seed),
         "env_steps": counters.env_steps,
         "updates": counters.updates,

@@ -1,0 +1,113 @@
+"""The online Gaussian-exploration actor-critic of deck 000 (slides 47-52), ``algo=actor_critic``.
+
+Every collector batch (``frames_per_batch`` steps over ``env.num_envs`` copies) is learned from
+once, as the deck's loop does: Delta_k from the critic, one critic step and one actor step
+(CACLA+Var: ceil(Delta_k / sqrt(var_k)) actor steps) with their own learning rates, all copies in
+one tensor op. ``env.num_envs=1 algo.frames_per_batch=1`` with ``algo.optimizer=sgd`` is the
+lecture's algorithm exactly.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
+
+from rltorch.algorithms.base import Algorithm, optimizer_step
+from rltorch.errors import check_choice, check_positive
+from rltorch.exploration import EpsilonSchedule
+from rltorch.objectives.actor_critic import ACTOR_RULES, ESTIMATORS, ActorCriticLoss
+from rltorch.objectives.functional import UPDATES
+from rltorch.training.builders import OPTIMIZERS, build_actor, build_state_value, make_optimizer
+from rltorch.training.exploration import GaussianExploration
+
+
+def build_gaussian_exploration(cfg_exploration, info) -> GaussianExploration:
+    schedule = EpsilonSchedule(
+        cfg_exploration.schedule,
+        float(cfg_exploration.start),
+        float(cfg_exploration.end),
+        int(cfg_exploration.steps),
+        name="algo.exploration",
+    )
+    return GaussianExploration(info.action_low, info.action_high, schedule)
+
+
+class ActorCritic(Algorithm):
+    """Actor h(x; vartheta) (``actor`` group), critic V(x; theta) (``approximator`` group)."""
+
+    discrete_actions = False
+    uses_actor = True
+
+    def __init__(self, cfg, info):
+        super().__init__(cfg, info)
+        algo = cfg.algo
+        check_choice(algo.actor_rule, "algo.actor_rule", ACTOR_RULES)
+        check_choice(algo.critic_update, "algo.critic_update", UPDATES)
+        check_choice(algo.estimator, "algo.estimator", ESTIMATORS)
+        check_choice(algo.optimizer, "algo.optimizer", OPTIMIZERS)
+        self.actor = build_actor(cfg.actor, info, squash=algo.actor_squash)
+        self.critic = build_state_value(cfg.approximator, info)
+        self.exploration = build_gaussian_exploration(algo.exploration, info)
+        self.acting_policy = TensorDictSequential(self.actor, self.exploration)
+        self.eval_policy = self.actor
+        self.loss = ActorCriticLoss(
+            self.actor,
+            self.critic,
+            gamma=algo.gamma,
+            critic_update=algo.critic_update,
+            actor_rule=algo.actor_rule,
+            estimator=algo.estimator,
+            lmbda=algo.lmbda,
+            var_beta=algo.var_beta,
+            var_init=algo.var_init,
+            max_repeats=algo.max_repeats,
+        )
+        self.actor_parameters = list(self.actor.parameters())
+        self.critic_parameters = list(self.critic.parameters())
+        self.actor_optimizer = make_optimizer(
+            algo.optimizer, self.actor_parameters, check_positive(algo.actor_lr, "algo.actor_lr")
+        )
+        self.critic_optimizer = make_optimizer(
+            algo.optimizer, self.critic_parameters, check_positive(algo.critic_lr, "algo.critic_lr")
+        )
+        self.flatten = algo.estimator == "td0"
+
+    def transitions(self, batch: TensorDictBase) -> TensorDictBase:
+        data = super().transitions(batch)
+        return data.reshape(-1) if self.flatten else data
+
+    def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
+        out = self.loss(data)
+        critic_norm = optimizer_step(
+            self.critic_optimizer, out["loss_critic"], self.critic_parameters, self.grad_clip
+        )
+        actor_norm = optimizer_step(
+            self.actor_optimizer, out["loss_actor"], self.actor_parameters, self.grad_clip
+        )
+        stats = {key: value.detach() for key, value in out.items()}
+        if self.loss.actor_rule == "cacla_var":
+            delta = data.get("advantage").squeeze(-1)
+            repeats = self.loss.repeats(delta)
+            observation, action = data.get(self.actor.in_keys[0]), data.get("action")
+            for step in range(1, int(repeats.max()) if repeats.numel() else 0):
+                weight = (repeats > step).to(delta.dtype)
+                loss = self.loss.actor_loss(observation, action, weight)
+                optimizer_step(self.actor_optimizer, loss, self.actor_parameters, self.grad_clip)
+            stats["actor_repeats_mean"] = repeats.float().mean()
+            stats["cacla_var"] = self.loss.var.detach().clone()
+        stats["grad_norm_critic"] = critic_norm
+        stats["grad_norm_actor"] = actor_norm
+        return stats
+
+    def optimizers(self) -> dict:
+        return {"actor": self.actor_optimizer, "critic": self.critic_optimizer}
+
+    def scalars(self) -> dict[str, float]:
+        return {"charts/sigma": self.exploration.sigma, **super().scalars()}
+
+    def networks(self) -> dict:
+        return {"actor": self.actor, "critic": self.critic}
+
+    def value_and_action(self, observation):
+        return self.loss.value(observation), self.actor.module(observation)

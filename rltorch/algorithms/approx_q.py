@@ -1,0 +1,178 @@
+"""Approximate Q-learning with experience replay (deck 000 slides 36-45), ``algo=approx_q``.
+
+A TorchRL collector acts epsilon-greedily in Q (continuous actions through an :class:`ActionGrid`);
+transitions go to a uniform replay buffer; each update is one SGD / Adam step on
+:class:`~rltorch.objectives.ApproxQLoss` (the standard rule
+theta <- theta + alpha [r + gamma max_u' Q(x', u'; theta^-) - Q(x, u; theta)] dQ/dtheta, or deck
+001's averaging rule) on a sampled minibatch, followed by the target-network update (hard copy
+or Polyak). Q-learning, SARSA and expected-SARSA targets; double Q.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictSequential
+from torchrl.modules import QValueModule
+from torchrl.objectives import HardUpdate, SoftUpdate
+
+from rltorch.algorithms.base import Algorithm, optimizer_step
+from rltorch.errors import ConfigError, check_choice, check_positive
+from rltorch.exploration import EpsilonSchedule
+from rltorch.objectives import ApproxQLoss
+from rltorch.objectives.approx_q import LOSS_FUNCTIONS, REDUCTIONS, TRUNK_MODES
+from rltorch.objectives.functional import TARGETS, UPDATES
+from rltorch.training.builders import (
+    OPTIMIZERS,
+    HeadTrunkOptimizer,
+    build_q_network,
+    build_replay_buffer,
+    make_optimizer,
+)
+from rltorch.training.exploration import EpsilonGreedy
+
+TARGET_UPDATES = ("hard", "soft", "none")
+
+
+def build_loss(cfg_algo, value_network) -> ApproxQLoss:
+    check_choice(cfg_algo["update"], "algo.update", UPDATES)  # DictConfig.update is a method
+    check_choice(cfg_algo.target, "algo.target", TARGETS)
+    check_choice(cfg_algo.trunk, "algo.trunk", TRUNK_MODES)
+    check_choice(cfg_algo.loss_function, "algo.loss_function", LOSS_FUNCTIONS)
+    check_choice(cfg_algo.target_update, "algo.target_update", TARGET_UPDATES)
+    check_choice(cfg_algo.reduction, "algo.reduction", REDUCTIONS)
+    if cfg_algo.double_q and cfg_algo.target_update == "none":
+        raise ConfigError("algo.double_q=true needs a target network: algo.target_update=hard or soft")
+    return ApproxQLoss(
+        value_network,
+        gamma=cfg_algo.gamma,
+        update=cfg_algo["update"],
+        target=cfg_algo.target,
+        delay_value=cfg_algo.target_update != "none",
+        double_q=cfg_algo.double_q,
+        trunk=cfg_algo.trunk,
+        loss_function=cfg_algo.loss_function,
+        reduction=cfg_algo.reduction,
+    )
+
+
+def build_target_updater(cfg_algo, loss: ApproxQLoss) -> HardUpdate | SoftUpdate | None:
+    """Hard copy every ``target_period`` updates, or Polyak averaging with ``tau``; None without a target."""
+    if cfg_algo.target_update == "hard":
+        if int(cfg_algo.target_period) < 1:
+            raise ConfigError(f"algo.target_period must be >= 1, got {cfg_algo.target_period}")
+        return HardUpdate(loss, value_network_update_interval=int(cfg_algo.target_period))
+    if cfg_algo.target_update == "soft":
+        tau = float(cfg_algo.tau)
+        if not 0.0 < tau <= 1.0:
+            raise ConfigError(f"algo.tau must be in (0, 1], got {cfg_algo.tau}")
+        return SoftUpdate(loss, tau=tau)
+    return None
+
+
+def build_optimizer(cfg_algo, loss: ApproxQLoss):
+    """One ``algo.optimizer`` at ``algo.lr``; with ``algo.head_optimizer`` / ``algo.head_lr`` set, the
+    head theta gets its own optimizer and learning rate (:class:`HeadTrunkOptimizer`)."""
+    check_choice(cfg_algo.optimizer, "algo.optimizer", OPTIMIZERS)
+    lr = check_positive(cfg_algo.lr, "algo.lr")
+    head_name, head_lr = cfg_algo.get("head_optimizer"), cfg_algo.get("head_lr")
+    if head_name is None and head_lr is None:
+        return make_optimizer(cfg_algo.optimizer, loss.parameters(), lr)
+    head_name = cfg_algo.optimizer if head_name is None else head_name
+    check_choice(head_name, "algo.head_optimizer", OPTIMIZERS)
+    head_lr = lr if head_lr is None else check_positive(head_lr, "algo.head_lr")
+    head, trunk = [], []
+    for name, parameter in loss.named_parameters():
+        (trunk if "features" in name.split(".") else head).append(parameter)
+    return HeadTrunkOptimizer(
+        make_optimizer(head_name, head, head_lr, "algo.head_optimizer"),
+        make_optimizer(cfg_algo.optimizer, trunk, lr) if trunk else None,
+    )
+
+
+def build_exploration(cfg_exploration, num_actions: int) -> EpsilonGreedy:
+    schedule = EpsilonSchedule(
+        cfg_exploration.schedule,
+        float(cfg_exploration.start),
+        float(cfg_exploration.end),
+        int(cfg_exploration.steps),
+        name="algo.exploration",
+    )
+    return EpsilonGreedy(num_actions, schedule)
+
+
+class ApproxQ(Algorithm):
+    """Epsilon-greedy acting in Q(x, .; theta), replayed minibatch updates of :class:`ApproxQLoss`."""
+
+    discrete_actions = True
+
+    def __init__(self, cfg, info):
+        super().__init__(cfg, info)
+        algo = cfg.algo
+        self.value_network = build_q_network(cfg.approximator, info)
+        self.greedy_policy = TensorDictSequential(
+            self.value_network, QValueModule(action_space="categorical")
+        )
+        self.exploration = build_exploration(algo.exploration, info.num_actions)
+        self.acting_policy = TensorDictSequential(self.greedy_policy, self.exploration)
+        self.eval_policy = self.greedy_policy
+        self.loss = build_loss(algo, self.value_network)
+        self.optimizer = build_optimizer(algo, self.loss)
+        self.target_updater = build_target_updater(algo, self.loss)
+        self.replay_buffer = build_replay_buffer(algo, cfg.train.device)
+        self.target = algo.target
+        self.trainable = [p for p in self.loss.parameters() if p.requires_grad]
+
+    def transition_keys(self) -> list:
+        key = self.value_network.in_keys[0]
+        return [key, "action", ("next", key), ("next", "reward"), ("next", "terminated"), ("next", "done")]
+
+    def transitions(self, batch: TensorDictBase) -> TensorDictBase:
+        data = super().transitions(batch)
+        if self.target == "sarsa":
+            # SARSA's u' for replay: drawn from the current behaviour policy at x' (the on-policy target)
+            key = self.value_network.in_keys[0]
+            with torch.no_grad():
+                probe = TensorDict({key: data.get(("next", key))}, batch_size=data.batch_size)
+                self.acting_policy(probe)
+            data.set(("next", "action"), probe.get("action"))
+        return data
+
+    def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
+        if self.target == "expected_sarsa":
+            data.set("epsilon", torch.full(data.batch_size, self.exploration.epsilon))
+        out = self.loss(data)
+        loss = out["loss_q"]
+        grad_norm = optimizer_step(self.optimizer, loss, self.trainable, self.grad_clip)
+        if self.target_updater is not None:
+            self.target_updater.step()
+        return {
+            "loss_q": loss.detach(),
+            "td_error": out["td_error"],
+            "q_mean": out["q_mean"],
+            "target_mean": out["target_mean"],
+            "grad_norm": grad_norm,
+        }
+
+    def optimizers(self) -> dict:
+        return {"q": self.optimizer}
+
+    def extra_state(self) -> dict:
+        return {"target_updater_counter": int(getattr(self.target_updater, "counter", 0))}
+
+    def load_extra_state(self, state: dict) -> None:
+        if isinstance(self.target_updater, HardUpdate):
+            self.target_updater.counter = int(state["target_updater_counter"])
+
+    def scalars(self) -> dict[str, float]:
+        return {"charts/epsilon": self.exploration.epsilon, **super().scalars()}
+
+    def networks(self) -> dict:
+        return {"q": self.loss.value_network}
+
+    def value_and_action(self, observation):
+        if self.info.action_values is None:
+            return None
+        q = self.value_network.module(observation)
+        value, greedy = q.max(-1)
+        return value, self.info.action_values[greedy]

@@ -1,0 +1,153 @@
+"""The shape every algorithm has, so the training loop needs no branch on which one it runs.
+
+An :class:`Algorithm` is built from the composed config and the env's :class:`EnvInfo`, and hands
+the loop (Tianshou's split of learning algorithm and acting policy):
+
+- ``acting_policy`` (explores under TorchRL's ``ExplorationType.RANDOM``, what the collector uses)
+  and ``eval_policy`` (greedy / mean action, run under ``DETERMINISTIC``);
+- ``transitions(batch)``: what a collector batch contributes to learning (keys, reward scale);
+- ``replay_buffer`` (a TorchRL ``ReplayBuffer``, or None for online learners, which learn from
+  each batch once) and ``num_updates`` (how many ``update`` calls follow a batch);
+- ``update(data) -> stats``: one update (all its optimizer steps) with detached diagnostics;
+  keys ``loss_*`` are logged under ``losses/``, ``grad_norm*`` under ``diagnostics/``, the rest
+  under ``values/``;
+- ``checkpoint_state()`` / ``load_checkpoint_state()``: networks, target networks, exploration
+  schedules, optimizers and the replay buffer (TorchRL's own ``state_dict``);
+- ``scalars()`` (``charts/epsilon``, ``charts/sigma``, ...), ``networks()`` (histograms, norms)
+  and ``value_and_action(observation)`` for the value / policy surfaces (deck 000 slide 55).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+
+from rltorch.errors import ConfigError, check_discount, check_positive
+from rltorch.training.builders import EnvInfo
+
+
+def optimizer_step(optimizer, loss: torch.Tensor, parameters: list[torch.Tensor], grad_clip) -> torch.Tensor:
+    """zero_grad, backward, clip the global gradient norm (``grad_clip``; None: no clipping), step."""
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if grad_clip is not None:
+        norm = torch.nn.utils.clip_grad_norm_(parameters, float(grad_clip))
+    else:
+        grads = [p.grad.norm() for p in parameters if p.grad is not None]
+        norm = torch.linalg.vector_norm(torch.stack(grads)) if grads else torch.zeros(())
+    optimizer.step()
+    return norm.detach()
+
+
+class Algorithm(nn.Module):
+    """Base class: subclasses set the policies, networks, optimizers and ``update``."""
+
+    discrete_actions: ClassVar[bool] = True  # the env's action is an index (continuous envs get a grid)
+    uses_actor: ClassVar[bool] = False  # reads the ``actor`` config group
+
+    acting_policy: nn.Module
+    eval_policy: nn.Module
+    exploration: nn.Module  # EpsilonGreedy or GaussianExploration: step(frames), a schedule in a buffer
+    replay_buffer = None
+
+    def __init__(self, cfg, info: EnvInfo):
+        super().__init__()
+        algo = cfg.algo
+        if self.uses_actor and cfg.get("actor") is None:
+            raise ConfigError(
+                f"algo={algo.name!r} needs an actor approximator: add actor=<mlp|rbf|fuzzy|cmac>"
+            )
+        if not self.uses_actor and cfg.get("actor") is not None:
+            raise ConfigError(f"algo={algo.name!r} has no actor; drop actor={cfg.actor.name}")
+        self.info = info
+        self.gamma = check_discount(algo.gamma, "algo.gamma")
+        self.reward_scale = float(algo.reward_scale)
+        self.frames_per_batch = int(algo.frames_per_batch)
+        self.learning_starts = int(algo.get("learning_starts", 0))
+        self.updates_per_step = algo.get("updates_per_step")
+        self.grad_clip = algo.get("grad_clip")
+        if self.grad_clip is not None:
+            check_positive(self.grad_clip, "algo.grad_clip")
+
+    # -- experience -----------------------------------------------------------------------------
+    def transition_keys(self) -> list:
+        key = "observation"
+        return [key, "action", ("next", key), ("next", "reward"), ("next", "terminated"), ("next", "done")]
+
+    def transitions(self, batch: TensorDictBase) -> TensorDictBase:
+        """The batch's learning data: the transition keys, rewards scaled by ``algo.reward_scale``."""
+        data = batch.select(*self.transition_keys())
+        if self.replay_buffer is not None:
+            data = data.reshape(-1)
+        if self.reward_scale != 1.0:
+            data.set(("next", "reward"), data.get(("next", "reward")) * self.reward_scale)
+        return data
+
+    def num_updates(self, frames: int, env_steps: int, credit: float) -> tuple[int, float]:
+        """Updates after a batch of ``frames`` env steps, and the carried fractional credit.
+
+        Replay learners: ``updates_per_step * frames`` once ``learning_starts`` steps are done and
+        the buffer holds a minibatch; online learners (no ``updates_per_step``): one per batch.
+        """
+        if self.updates_per_step is None:
+            return int(env_steps >= self.learning_starts), credit
+        if env_steps < self.learning_starts or len(self.replay_buffer) < self.replay_buffer.batch_size:
+            return 0, credit
+        credit += float(self.updates_per_step) * frames
+        count = int(credit)
+        return count, credit - count
+
+    def observe(self, frames: int) -> None:
+        """Advance the exploration schedule by ``frames`` env steps."""
+        self.exploration.step(frames)
+
+    def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    # -- checkpoints ----------------------------------------------------------------------------
+    def optimizers(self) -> dict:
+        raise NotImplementedError
+
+    def extra_state(self) -> dict:
+        return {}
+
+    def load_extra_state(self, state: dict) -> None:
+        pass
+
+    def checkpoint_state(self) -> dict:
+        return {
+            "modules": self.state_dict(),
+            "optimizers": {name: opt.state_dict() for name, opt in self.optimizers().items()},
+            "replay": None if self.replay_buffer is None else self.replay_buffer.state_dict(),
+            "extra": self.extra_state(),
+        }
+
+    def load_checkpoint_state(self, state: dict) -> None:
+        self.load_state_dict(state["modules"])
+        optimizers = self.optimizers()
+        if set(state["optimizers"]) != set(optimizers):
+            raise ValueError(f"optimizers {sorted(state['optimizers'])} != {sorted(optimizers)}")
+        for name, optimizer in optimizers.items():
+            optimizer.load_state_dict(state["optimizers"][name])
+        if (state["replay"] is None) != (self.replay_buffer is None):
+            raise ValueError("replay buffer present in only one of checkpoint and run")
+        if self.replay_buffer is not None:
+            self.replay_buffer.load_state_dict(state["replay"])
+        self.load_extra_state(state["extra"])
+
+    # -- diagnostics ----------------------------------------------------------------------------
+    def scalars(self) -> dict[str, float]:
+        values = {}
+        if self.replay_buffer is not None:
+            values["charts/buffer_size"] = float(len(self.replay_buffer))
+        return values
+
+    def networks(self) -> dict[str, nn.Module]:
+        raise NotImplementedError
+
+    def value_and_action(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """V(x) (or max_u Q) [..] and the policy's action [.., d] at observations (surfaces)."""
+        return None

@@ -1,0 +1,358 @@
+"""The Gaussian-exploration actor-critic (deck 000 slides 47-52): update rules checked by hand,
+the critic's TD(0) fixed point against the exact V^h, the replay form against a hand computation,
+and every algorithm through the training app (train, checkpoint, resume, bad input)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+
+from rltorch.algorithms import build_algorithm
+from rltorch.approximators import LinearPolicy, LinearV, OneHot
+from rltorch.errors import ConfigError
+from rltorch.exploration import EpsilonSchedule
+from rltorch.objectives import ActorCriticLoss
+from rltorch.training import compose_config, train
+from rltorch.training.builders import build_env, env_info
+from rltorch.training.exploration import GaussianExploration
+
+QUIET = ["logger=quiet", "experiment=smoke"]
+ALPHA = 0.1
+
+
+def fuzzy_actor_critic(rule: str, overrides=()):
+    """The online actor-critic on the torch pendulum with 3 x 3 fuzzy actor and critic and plain SGD:
+    at a core of the grid h(x) and V(x) are single parameters, so each update can be computed by hand."""
+    cfg = compose_config(
+        [
+            *QUIET,
+            "algo=actor_critic",
+            f"algo.actor_rule={rule}",
+            "algo.optimizer=sgd",
+            f"algo.actor_lr={ALPHA}",
+            f"algo.critic_lr={ALPHA}",
+            "algo.grad_clip=null",
+            "actor=fuzzy",
+            "actor.num_points=[3,3]",
+            "approximator=fuzzy",
+            "approximator.num_points=[3,3]",
+            *overrides,
+        ]
+    )
+    env = build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+    return build_algorithm(cfg, env_info(cfg.env, env))
+
+
+def transition(reward: float, action: float) -> TensorDict:
+    """x = (theta 0, thetadot 0) and x' = (0, 8): two cores of the 3 x 3 grid (features 4 and 5)."""
+    return TensorDict(
+        {
+            "observation": torch.tensor([[1.0, 0.0, 0.0]]),
+            "action": torch.tensor([[action]]),
+            ("next", "observation"): torch.tensor([[1.0, 0.0, 8.0]]),
+            ("next", "reward"): torch.tensor([[reward]]),
+            ("next", "terminated"): torch.tensor([[False]]),
+            ("next", "done"): torch.tensor([[False]]),
+        },
+        batch_size=[1],
+    )
+
+
+def actor_mean(algorithm) -> float:
+    return float(algorithm.actor.module.theta[4, 0])
+
+
+@pytest.mark.parametrize("reward", [1.5, -1.0])
+def test_deck_rule_moves_h_toward_u_when_delta_positive_and_away_when_negative(reward):
+    algorithm = fuzzy_actor_critic("deck")
+    with torch.no_grad():
+        algorithm.actor.module.theta[4, 0] = 0.5
+        algorithm.critic.module.theta[5, 0] = 2.0  # V(x') = 2, V(x) = 0
+    u = 1.0
+    delta = reward + algorithm.gamma * 2.0
+    stats = algorithm.update(transition(reward, u))
+    assert float(stats["td_error"]) == pytest.approx(abs(delta))
+    assert actor_mean(algorithm) == pytest.approx(0.5 + ALPHA * delta * (u - 0.5), abs=1e-6)
+    assert float(algorithm.critic.module.theta[4, 0]) == pytest.approx(ALPHA * delta, abs=1e-6)
+    moved = actor_mean(algorithm) - 0.5
+    assert (moved > 0) == (delta > 0)
+
+
+def test_cacla_moves_toward_u_by_alpha_when_delta_positive_and_not_at_all_otherwise():
+    algorithm = fuzzy_actor_critic("cacla")
+    with torch.no_grad():
+        algorithm.actor.module.theta[4, 0] = 0.5
+    algorithm.update(transition(-0.3, 1.0))  # Delta = -0.3
+    assert actor_mean(algorithm) == pytest.approx(0.5, abs=1e-7)
+    algorithm.update(transition(3.0, -1.0))  # Delta > 0, however large: one step of size alpha
+    assert actor_mean(algorithm) == pytest.approx(0.5 + ALPHA * (-1.0 - 0.5), abs=1e-6)
+
+
+def test_cacla_var_repeats_ceil_delta_over_sqrt_var_and_tracks_var():
+    algorithm = fuzzy_actor_critic("cacla_var")
+    with torch.no_grad():
+        algorithm.actor.module.theta[4, 0] = 0.5
+    u, delta = 1.0, 2.5  # var_0 = 1: ceil(2.5 / 1) = 3 steps
+    stats = algorithm.update(transition(delta, u))
+    assert float(stats["actor_repeats_mean"]) == 3
+    assert actor_mean(algorithm) == pytest.approx(u - (1 - ALPHA) ** 3 * (u - 0.5), abs=1e-6)
+    var = (1 - 0.001) * 1.0 + 0.001 * delta**2
+    assert float(algorithm.loss.var) == pytest.approx(var, rel=1e-6)
+    with torch.no_grad():
+        algorithm.critic.module.theta.zero_()
+    before = actor_mean(algorithm)
+    stats = algorithm.update(transition(-2.0, u))
+    assert float(stats["actor_repeats_mean"]) == 0 and actor_mean(algorithm) == pytest.approx(before)
+    assert float(algorithm.loss.var) == pytest.approx((1 - 0.001) * var + 0.001 * 4.0, rel=1e-6)
+    with torch.no_grad():
+        algorithm.critic.module.theta.zero_()
+    stats = algorithm.update(transition(0.5, u))  # ceil(0.5 / sqrt(var)) = 1
+    assert float(stats["actor_repeats_mean"]) == math.ceil(0.5 / math.sqrt(float(algorithm.loss.var)))
+
+
+def chain_loss(critic_update: str, gamma: float) -> ActorCriticLoss:
+    actor = TensorDictModule(LinearPolicy(OneHot(5), [-1.0], [1.0]), ["observation"], ["action"])
+    critic = TensorDictModule(LinearV(OneHot(5)), ["observation"], ["state_value"])
+    return ActorCriticLoss(actor, critic, gamma=gamma, critic_update=critic_update)
+
+
+@pytest.mark.parametrize("critic_update", ["standard", "averaging"])
+def test_td0_critic_converges_to_the_exact_value_of_the_evaluated_policy(critic_update):
+    """A 5-state chain under a fixed stochastic policy: right w.p. 0.7, left w.p. 0.3, reward 1 on
+    reaching the terminal right end, -0.1 otherwise. V^h = (I - gamma P)^-1 r, solved exactly."""
+    gamma, states = 0.9, 5
+    P = torch.zeros(states, states)
+    r = torch.zeros(states)
+    for s in range(states - 1):
+        right, left = s + 1, max(s - 1, 0)
+        P[s, right] += 0.7
+        P[s, left] += 0.3
+        r[s] = 0.7 * (1.0 if right == states - 1 else -0.1) + 0.3 * -0.1
+    P[states - 1] = 0.0
+    exact = torch.linalg.solve(torch.eye(states) - gamma * P, r)
+
+    loss = chain_loss(critic_update, gamma)
+    optimizer = torch.optim.SGD(loss.critic_network.parameters(), lr=0.05)
+    generator = torch.Generator().manual_seed(0)
+    batch = 512
+    for _ in range(3000):
+        x = torch.randint(states - 1, (batch,), generator=generator)
+        right = torch.rand(batch, generator=generator) < 0.7
+        nxt = torch.where(right, x + 1, (x - 1).clamp_min(0))
+        reward = torch.where(right & (nxt == states - 1), 1.0, -0.1)
+        data = TensorDict(
+            {
+                "observation": x,
+                "action": torch.zeros(batch, 1),
+                ("next", "observation"): nxt,
+                ("next", "reward"): reward.unsqueeze(-1),
+                ("next", "terminated"): (nxt == states - 1).unsqueeze(-1),
+                ("next", "done"): (nxt == states - 1).unsqueeze(-1),
+            },
+            batch_size=[batch],
+        )
+        out = loss(data)
+        optimizer.zero_grad()
+        (out["loss_critic"] * (states - 1)).backward()  # each state: alpha times its mean TD error
+        optimizer.step()
+    learned = loss.critic_network.module.theta[: states - 1, 0].detach()
+    assert torch.allclose(learned, exact[: states - 1], atol=0.02), (learned, exact)
+
+
+def test_td_lambda_with_lambda_zero_is_td0_and_bootstraps_through_truncation_only():
+    loss0 = chain_loss("standard", 0.9)
+    loss_lambda = chain_loss("standard", 0.9)
+    loss_lambda.estimator, loss_lambda.lmbda = "td_lambda", 0.0
+    with torch.no_grad():
+        for loss in (loss0, loss_lambda):
+            loss.critic_network.module.theta.copy_(torch.arange(5.0).unsqueeze(-1))
+    x = torch.tensor([[0, 1, 2]])
+    data = TensorDict(
+        {
+            "observation": x,
+            "action": torch.zeros(1, 3, 1),
+            ("next", "observation"): x + 1,
+            ("next", "reward"): torch.ones(1, 3, 1),
+            ("next", "terminated"): torch.tensor([[[False], [True], [False]]]),
+            ("next", "done"): torch.tensor([[[False], [True], [True]]]),  # step 3 truncated
+        },
+        batch_size=[1, 3],
+    )
+    value = loss0.value(x)
+    td0 = loss0.targets(data, value)
+    assert torch.allclose(td0, torch.tensor([[1 + 0.9 * 1, 1.0, 1 + 0.9 * 3]]))
+    assert torch.allclose(loss_lambda.targets(data, value), td0)
+    loss_lambda.lmbda = 1.0
+    monte_carlo = loss_lambda.targets(data, value)
+    assert monte_carlo[0, 0] == pytest.approx(1 + 0.9 * 1.0)  # the return stops at the termination
+
+
+def test_gaussian_exploration_is_clipped_per_dimension_and_off_when_deterministic():
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    module = GaussianExploration([-1.0, -10.0], [1.0, 10.0], EpsilonSchedule("linear", 0.2, 0.1, 100))
+    mean = torch.zeros(20000, 2)
+    mean[:, 0] = 0.9
+    with set_exploration_type(ExplorationType.RANDOM):
+        action = module(TensorDict({"action": mean.clone()}, batch_size=[20000]))["action"]
+    assert action[:, 0].max() == 1.0 and (action[:, 0] == 1.0).float().mean() == pytest.approx(0.31, abs=0.02)
+    assert action[:, 1].abs().max() <= 10.0
+    assert action[:, 1].std() == pytest.approx(0.2 * 10.0, rel=0.03)  # sigma as a fraction of the half-range
+    module.step(100)
+    assert module.sigma == pytest.approx(0.1)
+    restored = GaussianExploration([-1.0, -10.0], [1.0, 10.0], EpsilonSchedule("linear", 0.2, 0.1, 100))
+    restored.load_state_dict(module.state_dict())
+    assert restored.sigma == pytest.approx(0.1)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        kept = module(TensorDict({"action": mean.clone()}, batch_size=[20000]))["action"]
+    assert torch.equal(kept, mean)
+
+
+def test_replay_form_matches_a_hand_computation_on_a_tiny_batch():
+    """DDPG with RBF critic and actor: the critic loss is mean (Q - y)^2 with
+    y = r + gamma (1 - terminated) Q^-(x', h^-(x')) (truncation bootstraps), the first Adam step moves
+    every critic parameter by -lr * sign(gradient), then the actor loss is -mean Q(x, h(x))."""
+    cfg = compose_config(
+        [
+            *QUIET,
+            "algo=actor_critic_replay",
+            "algo.loss=ddpg",
+            "actor=rbf",
+            "actor.num_centers=[3,3]",
+            "actor.init=normal",
+            "actor.init_std=0.3",
+            "approximator=rbf",
+            "approximator.num_centers=[3,3,3]",
+            "approximator.init=normal",
+            "approximator.init_std=0.5",
+        ]
+    )
+    env = build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+    algorithm = build_algorithm(cfg, env_info(cfg.env, env))
+    generator = torch.Generator().manual_seed(1)
+    theta = torch.rand(4, generator=generator) * 6 - 3
+    obs = torch.stack([theta.cos(), theta.sin(), torch.rand(4, generator=generator) * 16 - 8], -1)
+    next_obs = obs.flip(0)
+    data = TensorDict(
+        {
+            "observation": obs,
+            "action": torch.rand(4, 1, generator=generator) * 4 - 2,
+            ("next", "observation"): next_obs,
+            ("next", "reward"): torch.tensor([[-1.0], [-2.0], [0.5], [-0.3]]),
+            ("next", "terminated"): torch.tensor([[False], [True], [False], [False]]),
+            ("next", "done"): torch.tensor([[False], [True], [False], [True]]),
+        },
+        batch_size=[4],
+    )
+    critic_head = algorithm.critic.module.head
+    actor_head = algorithm.actor.module
+    w = critic_head.theta.detach().clone().squeeze(-1)
+    v = actor_head.theta.detach().clone().squeeze(-1)
+
+    def q(o, u, weights):
+        return critic_head.features(torch.cat([o, u], -1)) @ weights
+
+    def h(o, weights):
+        return (2 * torch.tanh(actor_head.features(o) @ weights)).unsqueeze(-1)
+
+    with torch.no_grad():
+        y = data["next", "reward"].squeeze(-1) + algorithm.gamma * (
+            ~data["next", "terminated"].squeeze(-1)
+        ) * q(next_obs, h(next_obs, v), w)
+        phi = critic_head.features(torch.cat([obs, data["action"]], -1))
+        error = phi @ w - y
+        critic_grad = 2 * (error.unsqueeze(-1) * phi).mean(0)
+    stats = algorithm.update(data)
+    assert float(stats["loss_critic"]) == pytest.approx(float(error.pow(2).mean()), rel=1e-5)
+    w_new = critic_head.theta.detach().squeeze(-1)
+    with torch.no_grad():  # the actor follows the critic just updated (as in TD3 and SB3's DDPG)
+        assert float(stats["loss_actor"]) == pytest.approx(float(-q(obs, h(obs, v), w_new).mean()), rel=1e-5)
+    step = w_new - w
+    lr = float(cfg.algo.critic_lr)
+    moved = critic_grad.abs() > 1e-6
+    assert torch.allclose(step[moved], -lr * critic_grad.sign()[moved], rtol=1e-3)
+    assert not torch.equal(actor_head.theta.detach().squeeze(-1), v)  # the acting actor is the trained one
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["algo=actor_critic"],
+        ["algo=cacla", "actor=rbf", "approximator=rbf"],
+        ["algo=cacla_var", "actor=fuzzy", "approximator=fuzzy", "algo.critic_update=averaging"],
+        ["algo=cacla", "algo.estimator=td_lambda", "actor=cmac", "approximator=cmac"],
+        ["algo=actor_critic_replay", "algo.updates_per_step=0.25"],
+        ["algo=actor_critic_replay", "algo.loss=ddpg", "algo.updates_per_step=0.25"],
+    ],
+)
+def test_every_actor_critic_trains_checkpoints_and_resumes(tmp_path, overrides):
+    cfg = compose_config(
+        [*QUIET, *overrides, "train.total_steps=512", "eval.every=0", "checkpoint.every=256"]
+    )
+    run_dir = tmp_path / "run"
+    first = train(cfg, run_dir)
+    assert first["env_steps"] == 512 and first["updates"] > 0 and not first["diverged"]
+    assert first["algo"] == cfg.algo.name and first["actor"] == cfg.actor.name
+    (run_dir / "summary.json").unlink()
+    longer = compose_config(
+        [*QUIET, *overrides, "train.total_steps=768", "eval.every=0", "checkpoint.every=256"]
+    )
+    resumed = train(longer, run_dir, resume=True)
+    assert resumed["env_steps"] == 768 and resumed["segments"] == 2 and resumed["updates"] > first["updates"]
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["algo=actor_critic", "algo.exploration.start=-0.1"], r"algo.exploration.start must be in \[0, 1\]"),
+        (["algo=cacla", "algo.actor_lr=0"], "algo.actor_lr must be > 0"),
+        (["algo=cacla", "algo.critic_lr=-1e-3"], "algo.critic_lr must be > 0"),
+        (["algo=actor_critic_replay", "algo.actor_lr=0"], "algo.actor_lr must be > 0"),
+        (
+            ["algo=actor_critic", "algo.actor_rule=natural"],
+            r"algo.actor_rule='natural' is not one of \['deck'",
+        ),
+        (["algo=actor_critic_replay", "algo.loss=sac"], r"algo.loss='sac' is not one of \['ddpg', 'td3'\]"),
+        (["algo=actor_critic", "env=cleaning_robot"], "algo='actor_critic' needs a continuous"),
+        (["algo=actor_critic", "algo.critic_update=averaging"], "critic_update='averaging' needs normalized"),
+        (["actor=rbf"], "algo='approx_q' has no actor"),
+    ],
+)
+def test_bad_actor_critic_input_is_one_clear_error(tmp_path, overrides, message):
+    cfg = compose_config([*QUIET, *overrides])
+    with pytest.raises(ConfigError, match=message):
+        train(cfg, tmp_path / "run")
+
+
+def test_actor_output_size_must_match_the_action():
+    actor = TensorDictModule(LinearPolicy(OneHot(3), [-1.0, -1.0], [1.0, 1.0]), ["observation"], ["action"])
+    critic = TensorDictModule(LinearV(OneHot(3)), ["observation"], ["state_value"])
+    loss = ActorCriticLoss(actor, critic, gamma=0.9)
+    data = TensorDict(
+        {
+            "observation": torch.tensor([0, 1]),
+            "action": torch.zeros(2, 1),
+            ("next", "observation"): torch.tensor([1, 2]),
+            ("next", "reward"): torch.zeros(2, 1),
+            ("next", "terminated"): torch.zeros(2, 1, dtype=torch.bool),
+            ("next", "done"): torch.zeros(2, 1, dtype=torch.bool),
+        },
+        batch_size=[2],
+    )
+    with pytest.raises(ConfigError, match="actor outputs 2 action values but the action has 1"):
+        loss(data)
+
+
+def test_an_algorithm_key_of_another_algorithm_fails_at_composition():
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException) as error:
+        compose_config(["algo=cacla", "algo.batch_size=64"])
+    assert error.value.__cause__.full_key == "algo.batch_size"
+    with pytest.raises(Exception, match="Available options in 'algo'") as unknown:
+        compose_config(["algo=ppo"])
+    assert "actor_critic" in str(unknown.value)
