@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train test lint reproduce bench bench-envs bench-learning clean
+.PHONY: setup train test lint reproduce bench bench-envs bench-learning bench-actor-critic clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,10 @@ bench-envs: $(STAMP)
 bench-learning: $(STAMP)
 	$(PY) -m pip install -q -c constraints.txt -e ".[bench]"
 	$(PY) scripts/bench_learning.py
+
+bench-actor-critic: $(STAMP)
+	$(PY) -m pip install -q -c constraints.txt -e ".[bench]"
+	$(PY) scripts/bench_actor_critic.py $(ARGS)
 
 clean:
 	rm -rf $(VENV)

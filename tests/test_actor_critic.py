@@ -356,3 +356,82 @@ def test_an_algorithm_key_of_another_algorithm_fails_at_composition():
     with pytest.raises(Exception, match="Available options in 'algo'") as unknown:
         compose_config(["algo=ppo"])
     assert "actor_critic" in str(unknown.value)
+
+
+def test_actor_critic_tensorboard_tags_and_critic_actor_surfaces(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from rltorch.training import load_run, surface_figure
+
+    cfg = compose_config(["experiment=smoke", "logger.progress=false", "algo=cacla_var"])
+    train(cfg, tmp_path / "run")
+    events = EventAccumulator(str(tmp_path / "run" / "tensorboard"), size_guidance={"images": 0})
+    events.Reload()
+    tags = events.Tags()
+    for tag in (
+        "losses/loss_critic",
+        "losses/loss_actor",
+        "values/td_error",
+        "values/value_mean",
+        "values/actor_repeats_mean",
+        "charts/sigma",
+        "diagnostics/param_norm_actor",
+        "diagnostics/param_norm_critic",
+        "diagnostics/grad_norm_actor",
+        "eval/return_mean",
+        "train/episode_return",
+    ):
+        assert tag in tags["scalars"], tag
+    assert "surfaces/value_policy" in tags["images"] and "eval/video" in tags["images"]
+    assert any(t.startswith("params/actor") for t in tags["histograms"])
+    _, parts = load_run(tmp_path / "run")
+    figure = surface_figure(parts, title="critic V(x) and actor h(x)")
+    assert figure is not None and len(figure.axes) >= 2
+
+
+def test_foreach_soft_update_equals_torchrl_soft_update():
+    from torchrl.objectives import SoftUpdate
+
+    from rltorch.objectives.updaters import ForeachSoftUpdate
+
+    cfg = compose_config([*QUIET, "algo=actor_critic_replay", "algo.loss=ddpg"])
+    env = build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+    info = env_info(cfg.env, env)
+    fused, reference = build_algorithm(cfg, info), build_algorithm(cfg, info)
+    reference.load_state_dict(fused.state_dict())
+    mine = ForeachSoftUpdate(fused.loss, tau=0.1)
+    theirs = SoftUpdate(reference.loss, tau=0.1)
+    for algorithm in (fused, reference):
+        with torch.no_grad():
+            for parameter in algorithm.loss.parameters():
+                parameter.add_(1.0)
+    for _ in range(3):
+        mine.step()
+        theirs.step()
+    targets = {k: v for k, v in fused.loss.state_dict().items() if "target" in k}
+    expected = {k: v for k, v in reference.loss.state_dict().items() if "target" in k}
+    assert targets.keys() == expected.keys() and len(targets) >= 4
+    for key in targets:
+        assert torch.allclose(targets[key], expected[key]), key
+    initial = {k: v for k, v in build_algorithm(cfg, info).loss.state_dict().items() if "target" in k}
+    assert any(not torch.allclose(targets[k], initial[k]) for k in targets)  # the targets did move
+
+
+def test_short_batched_cacla_run_on_the_torch_pendulum_beats_a_random_policy_by_far(tmp_path):
+    """The preset (15 x 15 fuzzy actor and critic, 1024 copies): a random policy scores about -1,300;
+    within 0.5M env steps (a few seconds) the greedy actor gets past -400."""
+    cfg = compose_config(
+        [
+            "experiment=pendulum_actor_critic",
+            "logger=quiet",
+            "train.total_steps=512000",
+            "eval.every=51200",
+            "eval.episodes=10",
+            "train.stop_return=-300",
+        ]
+    )
+    summary = train(cfg, tmp_path / "run")
+    returns = [h["return_mean"] for h in summary["eval_history"]]
+    assert returns[0] < -1000
+    assert max(returns) > -400, returns
+    assert not summary["diverged"]

@@ -263,9 +263,19 @@ def test_truncated_or_foreign_checkpoint_is_a_clear_error(tmp_path):
 # --- the script ---------------------------------------------------------------------------------
 
 
-def test_sigkill_mid_run_then_resume_finishes_the_same_run(tmp_path):
+@pytest.mark.parametrize(
+    "algo, updates",
+    [
+        ([], lambda total: ((total - 256) // 64 + 1) * 16),  # 0.25 updates per step from step 256 on
+        (
+            ["algo=cacla"],
+            lambda total: (total - 256) // 64 + 1,
+        ),  # one update per batch of 64 from step 256 on
+    ],
+)
+def test_sigkill_mid_run_then_resume_finishes_the_same_run(tmp_path, algo, updates):
     run_dir = tmp_path / "killed"
-    args = [*QUIET, "train.total_steps=40000", "checkpoint.every=512", f"hydra.run.dir={run_dir}"]
+    args = [*QUIET, *algo, "train.total_steps=40000", "checkpoint.every=512", f"hydra.run.dir={run_dir}"]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     process = subprocess.Popen(
         [sys.executable, str(SCRIPT), *args],
@@ -291,16 +301,17 @@ def test_sigkill_mid_run_then_resume_finishes_the_same_run(tmp_path):
             "env_steps"
         ]
     )
-    assert 0 < killed_at < 3072
+    assert killed_at > 0
+    total = max(3072, (killed_at // 64 + 16) * 64)
 
-    result = run_script(f"resume={run_dir}", "train.total_steps=3072")
+    result = run_script(f"resume={run_dir}", f"train.total_steps={total}")
     assert result.returncode == 0, result.stderr
     assert last_line(result.stdout) == f"run directory: {run_dir}"
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["env_steps"] == 3072 and summary["segments"] == 2
-    assert summary["updates"] == ((3072 - 256) // 64 + 1) * 16  # 0.25 updates per step from step 256 on
+    assert summary["env_steps"] == total and summary["segments"] == 2
+    assert summary["updates"] == updates(total)
     steps = [h["env_steps"] for h in summary["eval_history"]]
-    assert steps == sorted(set(steps)) and steps[-1] == 3072
+    assert steps == sorted(set(steps)) and steps[-1] == total
 
 
 def test_divergence_stops_cleanly_with_diverged_true(tmp_path):
@@ -353,3 +364,28 @@ def test_joblib_multirun_two_seeds(tmp_path):
     assert sorted(s["seed"] for s in summaries) == [0, 1]
     assert all(s["env_steps"] == 512 for s in summaries)
     assert summaries[0]["eval"]["return_mean"] != summaries[1]["eval"]["return_mean"]
+
+
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (["--help"], "approximator:"),
+        (["--cfg", "job", "algo=cacla", "actor=rbf"], "actor_rule: cacla"),
+        (["algo=cacla", "algo.batch_size=3"], "algo.batch_size"),
+    ],
+)
+def test_help_config_and_composition_errors_answer_without_importing_torch(args, expected):
+    probe = (
+        "import runpy, sys\n"
+        f"sys.argv = [{str(SCRIPT)!r}, *{args!r}]\n"
+        "try:\n"
+        f"    runpy.run_path({str(SCRIPT)!r}, run_name='__main__')\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "print('TORCH IMPORTED' if 'torch' in sys.modules else 'TORCH NOT IMPORTED', flush=True)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
+    assert expected in result.stdout + result.stderr
+    assert "TORCH NOT IMPORTED" in result.stdout, result.stdout + result.stderr

@@ -6,7 +6,7 @@ actor h(x; vartheta) (any approximator) moves along dQ/du: loss -Q(x, h(x)) (Sil
 the deterministic counterpart of slide 51's move toward actions that did better than predicted.
 Exploration is the same Gaussian u = clip(h(x) + N(0, sigma^2)) as the online form. TorchRL's
 ``DDPGLoss`` or ``TD3Loss`` (twin critics, target smoothing, the actor and the targets updated
-every ``policy_delay`` critic steps) compute the losses; ``SoftUpdate`` moves the targets.
+every ``policy_delay`` critic steps) compute the losses; ``ForeachSoftUpdate`` (TorchRL's ``SoftUpdate``, fused) moves the targets.
 """
 
 from __future__ import annotations
@@ -14,11 +14,12 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
-from torchrl.objectives import DDPGLoss, SoftUpdate, TD3Loss
+from torchrl.objectives import DDPGLoss, TD3Loss
 
 from rltorch.algorithms.actor_critic import build_gaussian_exploration
 from rltorch.algorithms.base import Algorithm, optimizer_step
 from rltorch.errors import ConfigError, check_choice, check_nonnegative, check_positive
+from rltorch.objectives.updaters import ForeachSoftUpdate
 from rltorch.training.builders import (
     build_actor,
     build_replay_buffer,
@@ -71,7 +72,7 @@ class ReplayActorCritic(Algorithm):
             self.critic_params = self.loss.value_network_params
         critic_params = list(self.critic_params.values(True, True))
         self.loss.make_value_estimator("td0", gamma=self.gamma)
-        self.target_updater = SoftUpdate(self.loss, tau=tau)
+        self.target_updater = ForeachSoftUpdate(self.loss, tau=tau)
         self.actor_parameters = list(self.loss.actor_network_params.values(True, True))
         self.critic_parameters = critic_params
         self.actor_optimizer = make_optimizer(

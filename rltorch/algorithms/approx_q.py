@@ -14,7 +14,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.modules import QValueModule
-from torchrl.objectives import HardUpdate, SoftUpdate
+from torchrl.objectives import HardUpdate
 
 from rltorch.algorithms.base import Algorithm, optimizer_step
 from rltorch.errors import ConfigError, check_choice, check_positive
@@ -22,6 +22,7 @@ from rltorch.exploration import EpsilonSchedule
 from rltorch.objectives import ApproxQLoss
 from rltorch.objectives.approx_q import LOSS_FUNCTIONS, REDUCTIONS, TRUNK_MODES
 from rltorch.objectives.functional import TARGETS, UPDATES
+from rltorch.objectives.updaters import ForeachSoftUpdate
 from rltorch.training.builders import (
     OPTIMIZERS,
     HeadTrunkOptimizer,
@@ -56,7 +57,7 @@ def build_loss(cfg_algo, value_network) -> ApproxQLoss:
     )
 
 
-def build_target_updater(cfg_algo, loss: ApproxQLoss) -> HardUpdate | SoftUpdate | None:
+def build_target_updater(cfg_algo, loss: ApproxQLoss) -> HardUpdate | ForeachSoftUpdate | None:
     """Hard copy every ``target_period`` updates, or Polyak averaging with ``tau``; None without a target."""
     if cfg_algo.target_update == "hard":
         if int(cfg_algo.target_period) < 1:
@@ -66,7 +67,7 @@ def build_target_updater(cfg_algo, loss: ApproxQLoss) -> HardUpdate | SoftUpdate
         tau = float(cfg_algo.tau)
         if not 0.0 < tau <= 1.0:
             raise ConfigError(f"algo.tau must be in (0, 1], got {cfg_algo.tau}")
-        return SoftUpdate(loss, tau=tau)
+        return ForeachSoftUpdate(loss, tau=tau)
     return None
 
 

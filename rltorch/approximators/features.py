@@ -127,6 +127,10 @@ class FuzzyGrid(FeatureMap):
         self.register_buffer("low", low)
         self.register_buffer("high", high)
         self.register_buffer("spacing", (high - low) / (torch.tensor(counts) - 1))
+        for d, count in enumerate(counts):
+            self.register_buffer(
+                f"cores_{d}", low[d] + self.spacing[d] * torch.arange(count), persistent=False
+            )
         self.counts = counts
         self.num_features = math.prod(counts)
 
@@ -138,8 +142,8 @@ class FuzzyGrid(FeatureMap):
         x = self._check_input(x)
         x = torch.minimum(torch.maximum(x, self.low), self.high)
         membership = None
-        for d, count in enumerate(self.counts):
-            cores = self.low[d] + self.spacing[d] * torch.arange(count, dtype=x.dtype)
+        for d in range(len(self.counts)):
+            cores = getattr(self, f"cores_{d}")
             hats = (1 - (x[..., d : d + 1] - cores).abs() / self.spacing[d]).clamp_min(0)
             membership = (
                 hats if membership is None else (membership.unsqueeze(-1) * hats.unsqueeze(-2)).flatten(-2)

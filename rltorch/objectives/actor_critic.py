@@ -131,13 +131,18 @@ class ActorCriticLoss(LossModule):
     def value(self, observation: torch.Tensor) -> torch.Tensor:
         return self.critic_network.module(observation).squeeze(-1)
 
-    def targets(self, tensordict: TensorDictBase, value: torch.Tensor) -> torch.Tensor:
-        """y_k (TD(0) or TD(lambda)), detached; ``value`` = V(x_k) of the batch."""
+    def targets(
+        self, tensordict: TensorDictBase, value: torch.Tensor, next_value: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """y_k (TD(0) or TD(lambda)), detached; ``value`` = V(x_k) of the batch, ``next_value``
+        V(x_{k+1}) (computed here when not given)."""
         keys = self.tensor_keys
         reward = tensordict.get(("next", keys.reward)).reshape(value.shape).to(value.dtype)
         terminated = tensordict.get(("next", keys.terminated)).reshape(value.shape)
         with torch.no_grad():
-            next_value = self.value(tensordict.get(("next", keys.observation)))
+            if next_value is None:
+                next_value = self.value(tensordict.get(("next", keys.observation)))
+            next_value = next_value.detach()
             if self.estimator == "td0" or self.lmbda == 0.0:
                 return td_target(reward, next_value, terminated, self.gamma)
             if value.ndim < 2:
@@ -154,11 +159,14 @@ class ActorCriticLoss(LossModule):
                 terminated.unsqueeze(-1),
             ).squeeze(-1)
 
-    def critic_loss(self, observation: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """Per-sample critic loss: standard 1/2 (y - V)^2 or averaging 1/2 sum_i phi_bar_i (y - theta_i)^2."""
+    def critic_loss(
+        self, observation: torch.Tensor, target: torch.Tensor, value: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Per-sample critic loss: standard 1/2 (y - V)^2 or averaging 1/2 sum_i phi_bar_i (y - theta_i)^2
+        (``value``: V(x) with its graph, when already computed)."""
         module = self.critic_network.module
         if self.critic_update == "standard":
-            return standard_loss(self.value(observation), target)
+            return standard_loss(self.value(observation) if value is None else value, target)
         phi = module.features(observation).detach()
         theta = module.theta.squeeze(-1).expand(phi.shape)
         return averaging_loss(phi, theta, target)
@@ -195,11 +203,12 @@ class ActorCriticLoss(LossModule):
         keys = self.tensor_keys
         observation = tensordict.get(keys.observation)
         action = tensordict.get(keys.action)
-        value = self.value(observation)
-        target = self.targets(tensordict, value.detach())
+        both = self.value(torch.cat([observation, tensordict.get(("next", keys.observation))]))
+        value, next_value = both.split(observation.shape[0])
+        target = self.targets(tensordict, value.detach(), next_value)
         delta = (target - value).detach()
         tensordict.set(keys.advantage, delta.unsqueeze(-1))
-        loss_critic = self.critic_loss(observation, target).mean()
+        loss_critic = self.critic_loss(observation, target, value).mean()
         loss_actor = self.actor_loss(observation, action, self.actor_weight(delta))
         return TensorDict(
             loss_critic=loss_critic,

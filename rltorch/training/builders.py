@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import Bounded, LazyTensorStorage, RandomSampler, ReplayBuffer
@@ -233,6 +234,32 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
     )
 
 
+class TensorModule(TensorDictModule):
+    """A ``TensorDictModule`` whose plain-tensor outputs are written directly.
+
+    tensordict 0.14's ``TensorDictModule`` passes every output through ``TensorDict.from_any``,
+    which runs ``importlib.util.find_spec("pandas")`` (a search of ``sys.path`` when pandas is not
+    imported) on every forward; measured at about 0.15 ms per call here, several per update.
+    """
+
+    def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
+        if not all(isinstance(tensor, torch.Tensor) for tensor in tensors):
+            return super()._write_to_tensordict(tensordict, tensors, tensordict_out, out_keys)
+        out_keys = self.out_keys_source if out_keys is None else out_keys
+        if len(tensors) != len(out_keys):
+            raise RuntimeError(f"{len(tensors)} outputs for out_keys {out_keys}")
+        if tensordict_out is None:
+            tensordict_out = (
+                tensordict
+                if self.inplace is True
+                else (tensordict.empty() if self.inplace == "empty" else TensorDict())
+            )
+        for key, tensor in zip(out_keys, tensors):
+            if key != "_":
+                tensordict_out.set(key, tensor)
+        return tensordict_out
+
+
 def head_init(cfg) -> dict:
     """The head-initialisation keys every approximator schema carries."""
     return {"init": cfg.init, "init_low": cfg.init_low, "init_high": cfg.init_high, "init_std": cfg.init_std}
@@ -387,13 +414,13 @@ def build_q_network(cfg_approximator, info: EnvInfo) -> TensorDictModule:
     """Q(x, u_j) = phi(x)^T theta_j for the M discrete actions: ``action_value`` (deck 000 slide 40)."""
     features, in_key = build_features(cfg_approximator, info)
     head = LinearQ(features, info.num_actions, **head_init(cfg_approximator))
-    return TensorDictModule(head, in_keys=[in_key], out_keys=["action_value"])
+    return TensorModule(head, in_keys=[in_key], out_keys=["action_value"])
 
 
 def build_state_value(cfg_approximator, info: EnvInfo) -> TensorDictModule:
     """The critic V(x; theta) = phi(x)^T theta: ``state_value`` (deck 000 slide 48)."""
     features, in_key = build_features(cfg_approximator, info)
-    return TensorDictModule(LinearV(features, **head_init(cfg_approximator)), [in_key], ["state_value"])
+    return TensorModule(LinearV(features, **head_init(cfg_approximator)), [in_key], ["state_value"])
 
 
 class StateActionValue(nn.Module):
@@ -411,7 +438,7 @@ def build_state_action_value(cfg_approximator, info: EnvInfo) -> TensorDictModul
     """The replay form's critic Q(x, u): ``state_action_value`` from (observation, action)."""
     features, in_key = build_features(cfg_approximator, info, with_action=True)
     head = LinearV(features, **head_init(cfg_approximator))
-    return TensorDictModule(StateActionValue(head), [in_key, "action"], ["state_action_value"])
+    return TensorModule(StateActionValue(head), [in_key, "action"], ["state_action_value"])
 
 
 def build_actor(cfg_approximator, info: EnvInfo, *, squash: str = "clip") -> TensorDictModule:
@@ -422,7 +449,7 @@ def build_actor(cfg_approximator, info: EnvInfo, *, squash: str = "clip") -> Ten
     head = LinearPolicy(
         features, info.action_low, info.action_high, squash=squash, **head_init(cfg_approximator)
     )
-    return TensorDictModule(head, in_keys=[in_key], out_keys=["action"])
+    return TensorModule(head, in_keys=[in_key], out_keys=["action"])
 
 
 OPTIMIZERS = ("adam", "sgd")

@@ -184,8 +184,9 @@ class Run:
             self.check_finite(sums)
 
     def check_finite(self, sums: dict[str, torch.Tensor]) -> None:
+        """A non-finite loss or parameter ends the run (one sum over all parameters per batch)."""
         bad = [key for key, value in sums.items() if key.startswith("loss_") and not torch.isfinite(value)]
-        if not bad and not all(torch.isfinite(p).all() for p in self.trainable):
+        if not bad and not torch.isfinite(torch.cat([p.detach().reshape(-1) for p in self.trainable]).sum()):
             bad = ["parameters"]
         if bad:
             self.diverged = {
@@ -433,6 +434,7 @@ def _loop(run: Run) -> dict:
     algorithm = parts.algorithm
     total_steps = int(cfg.train.total_steps)
     random_frames = max(algorithm.learning_starts - counters.env_steps, 0)
+    # A single-process collector acts with the algorithm's own modules: updates need no weight sync.
     collector = Collector(
         parts.env,
         algorithm.acting_policy,
@@ -445,6 +447,18 @@ def _loop(run: Run) -> dict:
     )
     stop_return = cfg.train.stop_return
     stopped_early = False
+    every = {
+        key: int(OmegaConf.select(cfg, key))
+        for key in (
+            "logger.scalars_every",
+            "logger.histograms_every",
+            "logger.surfaces_every",
+            "logger.video_every",
+            "eval.every",
+            "checkpoint.every",
+        )
+    }
+    video_on = bool(cfg.logger.video)
     try:
         for batch in collector:
             previous = counters.env_steps
@@ -460,35 +474,35 @@ def _loop(run: Run) -> dict:
             )
             if count:
                 run.learn(data, count)
-                collector.update_policy_weights_()
             step = counters.env_steps
             if run.diverged is not None:
                 break
-            if _due(step, previous, int(cfg.logger.scalars_every)):
+            if _due(step, previous, every["logger.scalars_every"]):
                 run.log_scalars()
-            if _due(step, previous, int(cfg.logger.histograms_every)):
+            if _due(step, previous, every["logger.histograms_every"]):
                 for name, module in algorithm.networks().items():
                     run.logger.histograms(module, step, prefix=f"params/{name}")
-            if _due(step, previous, int(cfg.logger.surfaces_every)):
+            if _due(step, previous, every["logger.surfaces_every"]):
                 eval_start = time.perf_counter()
                 run.log_surfaces()
                 run.segment_eval_time += time.perf_counter() - eval_start
-            if _due(step, previous, int(cfg.eval.every)) and step < total_steps:
-                video = bool(cfg.logger.video) and _due(step, previous, int(cfg.logger.video_every))
+            if _due(step, previous, every["eval.every"]) and step < total_steps:
+                video = video_on and _due(step, previous, every["logger.video_every"])
                 result = run.evaluate(video=video)
                 if stop_return is not None and result.return_mean >= float(stop_return):
                     stopped_early = True
-            postfix = {
-                key.split("/")[-1]: f"{value:.2f}"
-                for key, value in algorithm.scalars().items()
-                if key in ("charts/epsilon", "charts/sigma")
-            }
-            if run.last_eval is not None:
-                postfix["eval"] = f"{run.last_eval.return_mean:.1f}"
-            run.logger.advance(frames, **postfix)
+            if run.logger.bar is not None:
+                postfix = {
+                    key.split("/")[-1]: f"{value:.2f}"
+                    for key, value in algorithm.scalars().items()
+                    if key in ("charts/epsilon", "charts/sigma")
+                }
+                if run.last_eval is not None:
+                    postfix["eval"] = f"{run.last_eval.return_mean:.1f}"
+                run.logger.advance(frames, **postfix)
             if step >= total_steps or stopped_early:
                 break
-            if _due(step, previous, int(cfg.checkpoint.every)):
+            if _due(step, previous, every["checkpoint.every"]):
                 run.save()
     finally:
         collector.shutdown()

@@ -1,0 +1,20 @@
+# @package _global_
+# The replay form of the actor-critic on gymnasium's Pendulum-v1: DDPG through TorchRL's DDPGLoss
+# (Q-critic on [x, u], actor along dQ/du, Polyak targets), MLP 64 x 64 actor and critic, Gaussian
+# exploration sigma = 0.3 of the half-range, one update per env step after 200 random steps.
+defaults:
+  - override /algo: actor_critic_replay
+  - override /env: gym_pendulum
+experiment: pendulum_actor_critic_replay
+train:
+  total_steps: 30000
+env:
+  num_envs: 1
+algo:
+  loss: ddpg
+  learning_starts: 200
+  frames_per_batch: 8
+  exploration:
+    start: 0.3
+eval:
+  every: 1000
