@@ -358,6 +358,7 @@ class MLPFeatures(FeatureMap):
                 layers.append(ACTIVATIONS[activation]())
         self.net = nn.Sequential(*layers)
         self.output = output
+        self.output_activation = ACTIVATIONS[output]() if output in ACTIVATIONS else None
         self.temperature = check_positive(temperature, "temperature")
         self.num_features = hidden[-1]
 
@@ -372,4 +373,4 @@ class MLPFeatures(FeatureMap):
         if self.output == "normalized_relu":
             z = torch.relu(z) + 1e-6
             return z / z.sum(-1, keepdim=True)
-        return ACTIVATIONS[self.output]()(z)
+        return self.output_activation(z)
