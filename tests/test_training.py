@@ -256,8 +256,9 @@ def test_truncated_or_foreign_checkpoint_is_a_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="not an rltorch training checkpoint"):
         train(cfg, run_dir, resume=True)
     torch.save({"format": ckpt.FORMAT, "version": ckpt.VERSION, "evil": EpsilonSchedule()}, latest)
-    with pytest.raises(ConfigError, match="unreadable"):
+    with pytest.raises(ConfigError, match="unreadable: it holds objects other than tensors") as evil:
         train(cfg, run_dir, resume=True)
+    assert "weights_only" not in str(evil.value)
 
 
 # --- the script ---------------------------------------------------------------------------------
@@ -389,3 +390,88 @@ def test_help_config_and_composition_errors_answer_without_importing_torch(args,
     )
     assert expected in result.stdout + result.stderr
     assert "TORCH NOT IMPORTED" in result.stdout, result.stdout + result.stderr
+
+
+# --- resume and checkpoints belong to their run (issue 9, first part) -----------------------------
+
+
+def _scalar_steps(run_dir: Path) -> dict[str, list[int]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0})
+    events.Reload()
+    return {
+        tag: [e.step for e in events.Scalars(tag)] for tag in events.Tags()["scalars"] if "episode" not in tag
+    }
+
+
+def test_resume_after_the_final_checkpoint_adds_nothing(tmp_path):
+    cfg = compose_config(["experiment=smoke", "logger.progress=false", "train.total_steps=1024"])
+    first = train(cfg, tmp_path / "run")
+    (tmp_path / "run" / "summary.json").unlink()  # killed after the final checkpoint, before the summary
+    config_mtime = (tmp_path / "run" / "config.yaml").stat().st_mtime_ns
+    again = train(cfg, tmp_path / "run", resume=True)
+    for key in ("env_steps", "updates", "episodes", "eval", "eval_history"):
+        assert again[key] == first[key], key
+    assert (tmp_path / "run" / "config.yaml").stat().st_mtime_ns == config_mtime  # unchanged: not rewritten
+    steps = _scalar_steps(tmp_path / "run")
+    for tag, seen in steps.items():
+        assert seen == sorted(set(seen)), (tag, seen)  # no step written twice, not even the final one
+    assert steps["eval/return_mean"] == [1024]
+
+
+def test_a_resumed_run_logs_every_step_once_and_keeps_the_checkpoint_step(tmp_path, monkeypatch):
+    """Killed right after its checkpoint at 512: the resumed curves have the steps of an uninterrupted run."""
+    from rltorch.training import loop
+
+    common = ["experiment=smoke", "logger.progress=false", "eval.every=256", "logger.scalars_every=256"]
+    cfg = compose_config([*common, "checkpoint.every=256", "train.total_steps=1024"])
+    reference = tmp_path / "reference"
+    train(cfg, reference)
+
+    killed = tmp_path / "killed"
+    original = loop.Run.save
+
+    def save_then_die(self):
+        path = original(self)
+        if self.counters.env_steps == 512:
+            raise KeyboardInterrupt  # what SIGKILL does to the loop, without the process boundary
+        return path
+
+    monkeypatch.setattr(loop.Run, "save", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, killed)
+    monkeypatch.setattr(loop.Run, "save", original)
+    (killed / "checkpoints" / ".step_0000000768.pt.tmp-999999999").write_bytes(b"half a checkpoint")
+    summary = train(cfg, killed, resume=True)
+    assert summary["env_steps"] == 1024 and summary["segments"] == 2
+    assert not list((killed / "checkpoints").glob(".*.tmp-*"))  # the stale temp file is gone
+    assert _scalar_steps(killed) == _scalar_steps(reference)
+    assert [h["env_steps"] for h in summary["eval_history"]] == [256, 512, 768, 1024]
+
+
+@pytest.mark.parametrize(
+    "override, key",
+    [
+        ("algo.optimizer=sgd", "algo.optimizer"),
+        ("algo.buffer_size=4096", "algo.buffer_size"),
+        ("algo.target=sarsa", "algo.target"),
+        ("approximator.hidden=[32,32]", "approximator.hidden"),
+        ("env.num_actions=3", "env.num_actions"),
+    ],
+)
+def test_a_checkpoint_is_refused_by_a_run_with_another_config(tmp_path, override, key):
+    run_dir = _run_with_checkpoint(tmp_path)
+    other = compose_config([*QUIET, "train.total_steps=1024", override])
+    with pytest.raises(
+        ConfigError, match=rf"belongs to another run: it was written with {key}=.*this run has {key}="
+    ):
+        train(other, run_dir, resume=True)
+
+
+def test_a_checkpoint_with_only_format_tags_is_a_clear_error(tmp_path):
+    run_dir = _run_with_checkpoint(tmp_path)
+    latest = ckpt.latest_checkpoint(run_dir / "checkpoints")
+    torch.save({"format": ckpt.FORMAT, "version": ckpt.VERSION}, latest)
+    with pytest.raises(ConfigError, match="not a complete rltorch training checkpoint"):
+        train(compose_config([*QUIET, "train.total_steps=1024"]), run_dir, resume=True)

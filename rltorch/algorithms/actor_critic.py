@@ -38,6 +38,7 @@ class ActorCritic(Algorithm):
 
     discrete_actions = False
     uses_actor = True
+    state_keys = ("actor_rule", "critic_update", "estimator", "optimizer", "actor_squash")
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)

@@ -35,6 +35,7 @@ class ReplayActorCritic(Algorithm):
 
     discrete_actions = False
     uses_actor = True
+    state_keys = ("loss", "buffer_size", "actor_squash")
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)

@@ -106,6 +106,17 @@ class ApproxQ(Algorithm):
     """Epsilon-greedy acting in Q(x, .; theta), replayed minibatch updates of :class:`ApproxQLoss`."""
 
     discrete_actions = True
+    state_keys = (
+        "update",
+        "target",
+        "trunk",
+        "optimizer",
+        "head_optimizer",
+        "buffer_size",
+        "target_update",
+        "double_q",
+        "reduction",
+    )
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)

@@ -47,6 +47,9 @@ class Algorithm(nn.Module):
 
     discrete_actions: ClassVar[bool] = True  # the env's action is an index (continuous envs get a grid)
     uses_actor: ClassVar[bool] = False  # reads the ``actor`` config group
+    state_keys: ClassVar[
+        tuple[str, ...]
+    ] = ()  # algo keys that shape the saved state (checkpoint fingerprint)
 
     acting_policy: nn.Module
     eval_policy: nn.Module

@@ -6,6 +6,7 @@ from collections.abc import Callable
 
 from torchrl.envs import EnvBase
 
+from rltorch.envs.cartpole import CartPoleEnv
 from rltorch.envs.cleaning_robot import CleaningRobotEnv, cleaning_robot_mdp
 from rltorch.envs.divergence import DivergenceEnv, divergence_mdp, divergence_threshold
 from rltorch.envs.finite import FiniteMDPEnv
@@ -49,6 +50,7 @@ ENVIRONMENTS: dict[str, Callable[..., EnvBase]] = {
     "pendulum": TorchPendulumEnv,
     "dc_motor_pendulum": DCMotorPendulumEnv,
     "gym_pendulum": _gym_pendulum,
+    "cartpole": CartPoleEnv,
 }
 
 
@@ -61,6 +63,7 @@ def make_env(name: str, **kwargs) -> EnvBase:
 
 __all__ = [
     "ENVIRONMENTS",
+    "CartPoleEnv",
     "CleaningRobotEnv",
     "DCMotorPendulumEnv",
     "DivergenceEnv",

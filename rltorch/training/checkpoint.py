@@ -9,6 +9,7 @@ unpickles arbitrary objects. A truncated or foreign file raises :class:`ConfigEr
 from __future__ import annotations
 
 import os
+import pickle
 import re
 from pathlib import Path
 
@@ -17,7 +18,8 @@ import torch
 from rltorch.errors import ConfigError
 
 FORMAT = "rltorch.training.checkpoint"
-VERSION = 1
+VERSION = 2  # 2: the algorithm's state under "algorithm", the config fingerprint
+REQUIRED = ("counters", "fingerprint", "algorithm", "rng")
 _NAME = re.compile(r"^step_(\d+)\.pt$")
 
 
@@ -68,6 +70,11 @@ def load_checkpoint(path: Path) -> dict:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise ConfigError(f"checkpoint {path} does not exist") from None
+    except pickle.UnpicklingError:
+        raise ConfigError(
+            f"checkpoint {path} is unreadable: it holds objects other than tensors and plain data, so it "
+            f"is not an rltorch checkpoint (nothing in it was run)"
+        ) from None
     except Exception as error:
         raise ConfigError(
             f"checkpoint {path} is unreadable (truncated, corrupt or not an rltorch checkpoint): "
@@ -80,6 +87,11 @@ def load_checkpoint(path: Path) -> dict:
     if state.get("version") != VERSION:
         raise ConfigError(
             f"checkpoint {path} has version {state.get('version')!r}; this rltorch reads {VERSION}"
+        )
+    missing = [key for key in REQUIRED if key not in state]
+    if missing:
+        raise ConfigError(
+            f"checkpoint {path} is not a complete rltorch training checkpoint (no {missing[0]!r})"
         )
     return state
 

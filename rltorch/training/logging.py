@@ -56,14 +56,13 @@ class RunLogger:
         progress: bool | None,
         total_steps: int,
         initial_steps: int = 0,
+        purge_step: int | None = None,
     ):
         self.writer = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self.writer = SummaryWriter(
-                str(Path(run_dir) / "tensorboard"), purge_step=initial_steps if initial_steps else None
-            )
+            self.writer = SummaryWriter(str(Path(run_dir) / "tensorboard"), purge_step=purge_step)
         if progress is None:
             progress = sys.stdout.isatty()
         self.bar = None
@@ -124,6 +123,11 @@ class RunLogger:
             self.bar.write(message)
         else:
             log.error(message)
+
+    def flush(self) -> None:
+        """Events written so far reach the disk (before a checkpoint: a kill then loses nothing it covers)."""
+        if self.writer is not None:
+            self.writer.flush()
 
     def close(self) -> None:
         if self.bar is not None:

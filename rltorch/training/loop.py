@@ -54,6 +54,25 @@ class Parts:
     algorithm: Algorithm
 
 
+def fingerprint(cfg) -> dict[str, object]:
+    """The config values that shape a run's saved state: every ``env``, ``approximator`` and
+    ``actor`` key, and the algorithm's ``state_keys`` (optimizer kinds, buffer size, update rule...)."""
+    from rltorch.training.logging import flatten_config
+
+    cls = algorithm_class(cfg.algo.name)
+    parts = {"env": cfg.env, "approximator": cfg.approximator, "actor": cfg.get("actor")}
+    flat = {f"algo.{key}": OmegaConf.select(cfg.algo, key) for key in ("name", *cls.state_keys)}
+    for group, node in parts.items():
+        if node is None:
+            flat[group] = None
+            continue
+        flat.update({f"{group}.{key}": value for key, value in flatten_config(node).items()})
+    return {
+        key: value if isinstance(value, bool | int | float | str | type(None)) else str(value)
+        for key, value in flat.items()
+    }
+
+
 def build_parts(cfg, *, env_seed: int) -> Parts:
     device = cfg.train.device
     cls = algorithm_class(cfg.algo.name)
@@ -126,8 +145,14 @@ class Run:
         self.rate_clock = (time.perf_counter(), counters.env_steps, counters.updates)
         self.window: dict[str, torch.Tensor] = {}
         self.window_counts: dict[str, int] = {}
-        self.last_eval: EvalResult | None = None
+        self.last_eval: dict | None = None  # return_mean, return_std, episodes of the newest evaluation
         self.last_eval_step = -1
+        # everything due at a checkpoint's step was logged before the checkpoint was written
+        self.last_scalars_step = self.last_surfaces_step = counters.env_steps if counters.env_steps else -1
+        if eval_history and eval_history[-1]["env_steps"] == counters.env_steps:
+            newest = eval_history[-1]
+            self.last_eval_step = counters.env_steps
+            self.last_eval = {key: newest[key] for key in ("return_mean", "return_std", "episodes")}
         self.diverged: dict | None = None
         self.trainable = [p for p in parts.algorithm.parameters() if p.requires_grad]
         shape = parts.env.batch_size
@@ -197,6 +222,9 @@ class Run:
 
     # -- logging --------------------------------------------------------------------------------
     def log_scalars(self) -> None:
+        if self.counters.env_steps == self.last_scalars_step:
+            return
+        self.last_scalars_step = self.counters.env_steps
         now, steps0, updates0 = self.rate_clock
         elapsed = max(time.perf_counter() - now, 1e-9)
         step = self.counters.env_steps
@@ -224,6 +252,9 @@ class Run:
         self.rate_clock = (time.perf_counter(), step, self.counters.updates)
 
     def log_surfaces(self) -> None:
+        if self.counters.env_steps == self.last_surfaces_step:
+            return
+        self.last_surfaces_step = self.counters.env_steps
         figure = surface_figure(
             self.parts,
             title=f"{self.parts.info.name}, step {self.counters.env_steps}",
@@ -259,7 +290,7 @@ class Run:
             states = self.parts.info.state.from_observation(result.observations[0, :length].cpu())
             self.logger.video("eval/video", render(states), step)
         self.segment_eval_time += time.perf_counter() - start
-        self.last_eval, self.last_eval_step = result, step
+        self.last_eval, self.last_eval_step = result.as_dict(), step
         self.eval_history.append(
             {
                 "env_steps": step,
@@ -268,6 +299,7 @@ class Run:
                 "train_wall_time_s": round(self.wall_time() - self.eval_time(), 3),
                 "return_mean": result.return_mean,
                 "return_std": result.return_std,
+                "episodes": result.episodes,
             }
         )
         self.logger.note(
@@ -284,12 +316,14 @@ class Run:
         counters.eval_wall_time_s = self.eval_time()
         return {
             "counters": counters.as_dict(),
+            "fingerprint": fingerprint(self.cfg),
             "algorithm": parts.algorithm.checkpoint_state(),
             "rng": {"torch": torch.get_rng_state()},
             "eval_history": list(self.eval_history),
         }
 
     def save(self) -> Path:
+        self.logger.flush()
         directory = self.run_dir / CHECKPOINT_DIR
         path = ckpt.save_checkpoint(ckpt.checkpoint_path(directory, self.counters.env_steps), self.state())
         ckpt.prune_checkpoints(directory, self.cfg.checkpoint.keep)
@@ -326,12 +360,23 @@ def load_run(run_dir: str | Path) -> tuple[DictConfig, Parts]:
     if path is None:
         raise ConfigError(f"{run_dir} holds no checkpoint")
     parts = build_parts(cfg, env_seed=int(cfg.seed))
-    restore(parts, ckpt.load_checkpoint(path), path)
+    restore(parts, ckpt.load_checkpoint(path), path, cfg)
     return cfg, parts
 
 
-def restore(parts: Parts, state: dict, path: Path) -> tuple[Counters, list[dict]]:
-    """Loads a checkpoint's state into freshly built parts (a mismatch is a ConfigError naming the file)."""
+def restore(parts: Parts, state: dict, path: Path, cfg) -> tuple[Counters, list[dict]]:
+    """Loads a checkpoint's state into freshly built parts.
+
+    A checkpoint written under another config (its :func:`fingerprint` differs) is refused
+    naming the first differing key; a mismatch found while loading is a ConfigError naming the file.
+    """
+    saved, current = state["fingerprint"], fingerprint(cfg)
+    for key in sorted(set(saved) | set(current)):
+        if saved.get(key, "<absent>") != current.get(key, "<absent>"):
+            raise ConfigError(
+                f"checkpoint {path} belongs to another run: it was written with {key}="
+                f"{saved.get(key, '<absent>')!r}, this run has {key}={current.get(key, '<absent>')!r}"
+            )
     try:
         parts.algorithm.load_checkpoint_state(state["algorithm"])
         torch.set_rng_state(state["rng"]["torch"])
@@ -363,13 +408,43 @@ def load_run_config(run_dir: str | Path) -> DictConfig:
     return typed_config(OmegaConf.load(path), str(path))
 
 
-def write_json_atomic(path: Path, payload: dict) -> None:
+def write_text_atomic(path: Path, text: str) -> None:
+    """Writes ``text`` to ``path`` through a fsynced temp file and a rename; skips an unchanged file."""
+    if path.is_file() and path.read_text() == text:
+        return
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     with open(tmp, "w") as file:
-        json.dump(payload, file, indent=2)
+        file.write(text)
         file.flush()
         os.fsync(file.fileno())
     os.replace(tmp, path)
+
+
+def write_json_atomic(path: Path, payload: dict) -> None:
+    write_text_atomic(path, json.dumps(payload, indent=2))
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temp_files(run_dir: Path) -> None:
+    """Deletes ``.<name>.tmp-<pid>`` files (of the run directory and its checkpoints) whose writer
+    process is gone: what a kill in the middle of an atomic write leaves behind."""
+    for directory in (run_dir, run_dir / CHECKPOINT_DIR):
+        if not directory.is_dir():
+            continue
+        for path in directory.glob(".*.tmp-*"):
+            pid = path.name.rsplit(".tmp-", 1)[-1]
+            if pid.isdigit() and int(pid) != os.getpid() and _pid_alive(int(pid)):
+                continue
+            path.unlink(missing_ok=True)
 
 
 def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
@@ -387,6 +462,7 @@ def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
     torch.set_num_threads(int(cfg.train.num_threads))
     _check_schedule(cfg)
 
+    remove_stale_temp_files(run_dir)
     latest = ckpt.latest_checkpoint(checkpoint_dir)
     state = None
     if resume:
@@ -404,19 +480,23 @@ def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
     parts = build_parts(cfg, env_seed=int(cfg.seed) + resumed_steps)
     counters, eval_history = Counters(), []
     if state is not None:
-        counters, eval_history = restore(parts, state, latest)
+        counters, eval_history = restore(parts, state, latest, cfg)
     saved = cfg.copy()
     with open_dict(saved):
         saved.resume = None
-    OmegaConf.save(saved, run_dir / CONFIG_FILE)
+    write_text_atomic(run_dir / CONFIG_FILE, OmegaConf.to_yaml(saved))
     counters.segments += 1
 
+    # A resumed run purges what was logged after its checkpoint (everything at the checkpoint's
+    # step was written before the checkpoint), a run resumed without one purges everything.
+    purge_step = (counters.env_steps + 1 if state is not None else 0) if resume else None
     logger = RunLogger(
         run_dir,
         tensorboard=cfg.logger.tensorboard,
         progress=cfg.logger.progress,
         total_steps=int(cfg.train.total_steps),
         initial_steps=counters.env_steps,
+        purge_step=purge_step,
     )
     if counters.env_steps == 0:
         logger.text("config", config_markdown(cfg))
@@ -460,7 +540,7 @@ def _loop(run: Run) -> dict:
     }
     video_on = bool(cfg.logger.video)
     try:
-        for batch in collector:
+        for batch in collector if counters.env_steps < total_steps else ():
             previous = counters.env_steps
             frames = batch.numel()
             counters.env_steps += frames
@@ -498,7 +578,7 @@ def _loop(run: Run) -> dict:
                     if key in ("charts/epsilon", "charts/sigma")
                 }
                 if run.last_eval is not None:
-                    postfix["eval"] = f"{run.last_eval.return_mean:.1f}"
+                    postfix["eval"] = f"{run.last_eval['return_mean']:.1f}"
                 run.logger.advance(frames, **postfix)
             if step >= total_steps or stopped_early:
                 break
@@ -535,7 +615,7 @@ def _loop(run: Run) -> dict:
         "wall_time_s": round(wall, 3),
         "train_wall_time_s": round(wall - eval_wall, 3),
         "eval_wall_time_s": round(eval_wall, 3),
-        "eval": run.last_eval.as_dict(),
+        "eval": dict(run.last_eval),
         "eval_history": run.eval_history,
         "diverged": run.diverged is not None,
         "diverged_at": run.diverged,

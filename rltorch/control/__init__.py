@@ -1,0 +1,7 @@
+"""Classical controllers as torch modules: batched over env copies, state in buffers (checkpointable)."""
+
+from __future__ import annotations
+
+from rltorch.control.pid import PID
+
+__all__ = ["PID"]
