@@ -9,7 +9,9 @@ killed run in its own directory with ``resume=<run_dir>`` (its saved config is u
 from __future__ import annotations
 
 import logging
+import shutil
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -45,16 +47,25 @@ def resumed_config(cfg: DictConfig) -> DictConfig:
     return saved
 
 
+def only_hydra_files(run_dir) -> bool:
+    """True when Hydra's own files (``.hydra/``, the job log) are all the directory holds."""
+    path = Path(run_dir)
+    return path.is_dir() and all(p.name in (".hydra", "train.log") for p in path.iterdir())
+
+
 @hydra.main(version_base="1.3", config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> dict:
     run_dir = HydraConfig.get().runtime.output_dir
     from rltorch.training import train  # torch and TorchRL load here, after composition
 
+    fresh = not cfg.resume and only_hydra_files(run_dir)
     try:
         if cfg.resume:
             cfg = resumed_config(cfg)
         summary = train(cfg, run_dir, resume=bool(cfg.resume))
     except ConfigError as error:
+        if fresh and only_hydra_files(run_dir):
+            shutil.rmtree(run_dir, ignore_errors=True)  # a bad input leaves no half-made run directory
         print(f"error: {error}", file=sys.stderr, flush=True)
         raise SystemExit(2) from None
     evaluation = summary["eval"]

@@ -475,3 +475,141 @@ def test_a_checkpoint_with_only_format_tags_is_a_clear_error(tmp_path):
     torch.save({"format": ckpt.FORMAT, "version": ckpt.VERSION}, latest)
     with pytest.raises(ConfigError, match="not a complete rltorch training checkpoint"):
         train(compose_config([*QUIET, "train.total_steps=1024"]), run_dir, resume=True)
+
+
+# --- bad input: one clear error naming the key, nothing left behind (issue 9, fifth part) ---------
+
+BAD_INPUTS = [
+    ("env.num_envs=0", "env.num_envs"),
+    ("env.max_steps=0", "env.max_steps"),
+    ("env.num_actions=1", "env.num_actions"),
+    ("env.name=mountain_car", "env.name"),
+    ("approximator.init_std=-1", "approximator.init_std"),
+    ("approximator.init=uniform approximator.init_low=5 approximator.init_high=1", "approximator.init_low"),
+    ("approximator.hidden=[64,0]", "approximator.hidden"),
+    ("approximator=rbf approximator.width=0", "approximator.width"),
+    ("approximator=rbf approximator.num_centers=[0,5]", "approximator.num_centers"),
+    ("approximator=fuzzy approximator.num_points=[1,5]", "approximator.num_points"),
+    ("approximator=cmac approximator.tilings=0", "approximator.tilings"),
+    ("approximator=averaging_mlp approximator.temperature=0", "approximator.temperature"),
+    ("train.device=cuda", "train.device"),
+    ("train.device=banana", "train.device"),
+    ("train.num_threads=0", "train.num_threads"),
+    ("train.total_steps=0", "train.total_steps"),
+    ("train.stop_return=nan", "train.stop_return"),
+    ("seed=-1", "seed"),
+    ("algo.lr=inf", "algo.lr"),
+    ("algo.lr=0", "algo.lr"),
+    ("algo.head_lr=-1", "algo.head_lr"),
+    ("algo.grad_clip=-1", "algo.grad_clip"),
+    ("algo.grad_clip=nan", "algo.grad_clip"),
+    ("algo.reward_scale=nan", "algo.reward_scale"),
+    ("algo.reward_scale=0", "algo.reward_scale"),
+    ("algo.gamma=1.5", "algo.gamma"),
+    ("algo.tau=0", "algo.tau"),
+    ("algo.batch_size=0", "algo.batch_size"),
+    ("algo.buffer_size=0", "algo.buffer_size"),
+    ("algo.updates_per_step=-1", "algo.updates_per_step"),
+    ("algo.updates_per_step=inf", "algo.updates_per_step"),
+    ("algo.learning_starts=-5", "algo.learning_starts"),
+    ("algo.target_period=0", "algo.target_period"),
+    ("algo.frames_per_batch=100", "algo.frames_per_batch"),
+    ("algo.exploration.start=2", "algo.exploration.start"),
+    ("algo.exploration.steps=0", "algo.exploration.steps"),
+    ("algo.update=bogus", "algo.update"),
+    ("checkpoint.keep=0", "checkpoint.keep"),
+    ("checkpoint.every=-1", "checkpoint.every"),
+    ("eval.episodes=0", "eval.episodes"),
+    ("eval.every=-1", "eval.every"),
+    ("logger.scalars_every=-1", "logger.scalars_every"),
+    ("algo=cacla algo.lmbda=2", "algo.lmbda"),
+    ("algo=cacla algo.var_beta=-0.1", "algo.var_beta"),
+    ("algo=cacla algo.var_init=0", "algo.var_init"),
+    ("algo=cacla_var algo.max_repeats=0", "algo.max_repeats"),
+    ("algo=cacla algo.actor_lr=nan", "algo.actor_lr"),
+    ("algo=actor_critic_replay algo.policy_delay=0", "algo.policy_delay"),
+    ("algo=actor_critic_replay algo.policy_noise=-0.1", "algo.policy_noise"),
+    ("algo=actor_critic_replay algo.tau=1.5", "algo.tau"),
+]
+
+
+@pytest.mark.parametrize("overrides, key", BAD_INPUTS)
+def test_bad_input_is_one_config_error_naming_the_key_and_leaves_no_run_directory(tmp_path, overrides, key):
+    cfg = compose_config([*QUIET, *overrides.split()])
+    with pytest.raises(ConfigError) as error:
+        train(cfg, tmp_path / "run")
+    message = str(error.value)
+    assert key in message and "\n" not in message, message
+    assert not (tmp_path / "run").exists()
+
+
+def test_every_numeric_key_of_every_schema_has_a_value_rule():
+    from rltorch.training import config
+
+    schemas = [
+        config.EnvConfig,
+        config.ExplorationConfig,
+        config.SigmaConfig,
+        config.LoggerConfig,
+        config.CheckpointConfig,
+        config.EvalConfig,
+        config.TrainConfig,
+        config.Config,
+        *config.ALGORITHM_SCHEMAS.values(),
+        *config.APPROXIMATOR_SCHEMAS.values(),
+    ]
+    missing = sorted(
+        {name for schema in schemas for name in config.numeric_fields(schema)} - set(config.VALUE_RULES)
+    )
+    assert not missing, f"add a rule to VALUE_RULES for {missing}"
+
+
+def test_resume_of_a_missing_or_foreign_directory_is_refused(tmp_path):
+    cfg = compose_config(QUIET)
+    with pytest.raises(ConfigError, match="holds no rltorch run"):
+        train(cfg, tmp_path / "missing", resume=True)
+    assert not (tmp_path / "missing").exists()
+    (tmp_path / "other").mkdir()
+    with pytest.raises(ConfigError, match="holds no rltorch run"):
+        train(cfg, tmp_path / "other", resume=True)
+
+
+@pytest.mark.parametrize("override", ["env.num_envs=0", "algo.lr=inf", "train.device=banana"])
+def test_cli_bad_value_is_one_line_and_a_nonzero_exit(tmp_path, override):
+    result = run_script(*QUIET, override, f"hydra.run.dir={tmp_path / 'run'}")
+    assert result.returncode != 0
+    assert "Traceback" not in result.stderr
+    error_lines = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert len(error_lines) == 1 and override.split("=")[0] in error_lines[0]
+    assert not (tmp_path / "run").exists()
+
+
+def test_one_writer_per_run_directory_and_a_dead_writers_lock_is_taken_over(tmp_path):
+    run_dir = tmp_path / "busy"
+    args = [*QUIET, "train.total_steps=400000", "checkpoint.every=512", f"hydra.run.dir={run_dir}"]
+    process = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *args], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not ckpt.list_checkpoints(run_dir / "checkpoints"):
+            assert process.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
+            time.sleep(0.2)
+        cfg = compose_config([*QUIET, "train.total_steps=400000"])
+        with pytest.raises(ConfigError, match=rf"in use by another run \(pid {process.pid}\)"):
+            train(cfg, run_dir, resume=True)
+        with pytest.raises(ConfigError, match="already holds a run"):
+            train(cfg, run_dir)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    killed_at = int(
+        torch.load(ckpt.latest_checkpoint(run_dir / "checkpoints"), weights_only=True)["counters"][
+            "env_steps"
+        ]
+    )
+    longer = compose_config([*QUIET, f"train.total_steps={killed_at + 512}"])
+    summary = train(longer, run_dir, resume=True)
+    assert summary["env_steps"] == killed_at + 512

@@ -318,3 +318,129 @@ def typed_config(loaded, source: str = "config"):
         return OmegaConf.merge(structured, loaded)
     except OmegaConfBaseException as error:
         raise ConfigError(f"{source} does not fit the config schema: {str(error).splitlines()[0]}") from None
+
+
+# --- value checks: every numeric key, in one place -----------------------------------------------
+# Every int / float (and list-of-int) key of every schema must be finite and obey the rule named
+# for it here (tests/test_training.py fails for a numeric key without a rule, so a key added later
+# is checked the same way). A rule is (low, high, low_open, high_open); None bounds are open ends.
+
+_AT_LEAST_1 = (1, None, False, False)
+_AT_LEAST_0 = (0, None, False, False)
+_AT_LEAST_2 = (2, None, False, False)
+_POSITIVE = (0, None, True, False)
+_UNIT = (0, 1, False, False)
+_UNIT_OPEN_LOW = (0, 1, True, False)
+_ANY = (None, None, False, False)
+
+VALUE_RULES: dict[str, tuple] = {
+    "num_envs": _AT_LEAST_1,
+    "max_steps": _AT_LEAST_1,
+    "num_actions": _AT_LEAST_2,
+    "start": _UNIT,
+    "end": _UNIT,
+    "steps": _AT_LEAST_1,
+    "gamma": _UNIT,
+    "lmbda": _UNIT,
+    "reward_scale": _POSITIVE,
+    "lr": _POSITIVE,
+    "head_lr": _POSITIVE,
+    "actor_lr": _POSITIVE,
+    "critic_lr": _POSITIVE,
+    "batch_size": _AT_LEAST_1,
+    "buffer_size": _AT_LEAST_1,
+    "learning_starts": _AT_LEAST_0,
+    "updates_per_step": _AT_LEAST_0,
+    "frames_per_batch": _AT_LEAST_1,
+    "target_period": _AT_LEAST_1,
+    "tau": _UNIT_OPEN_LOW,
+    "grad_clip": _POSITIVE,
+    "var_beta": _UNIT,
+    "var_init": _POSITIVE,
+    "max_repeats": _AT_LEAST_1,
+    "policy_delay": _AT_LEAST_1,
+    "policy_noise": _AT_LEAST_0,
+    "noise_clip": _AT_LEAST_0,
+    "init_std": _AT_LEAST_0,
+    "init_low": _ANY,
+    "init_high": _ANY,
+    "hidden": _AT_LEAST_1,
+    "temperature": _POSITIVE,
+    "num_centers": _AT_LEAST_1,
+    "width": _POSITIVE,
+    "num_points": _AT_LEAST_2,
+    "tiles": _AT_LEAST_1,
+    "tilings": _AT_LEAST_1,
+    "scalars_every": _AT_LEAST_0,
+    "histograms_every": _AT_LEAST_0,
+    "surfaces_every": _AT_LEAST_0,
+    "video_every": _AT_LEAST_0,
+    "every": _AT_LEAST_0,
+    "keep": _AT_LEAST_1,
+    "episodes": _AT_LEAST_1,
+    "total_steps": _AT_LEAST_1,
+    "stop_return": _ANY,
+    "num_threads": _AT_LEAST_1,
+    "seed": _AT_LEAST_0,
+}
+
+
+def _describe(rule: tuple) -> str:
+    low, high, low_open, high_open = rule
+    if low is None and high is None:
+        return "a finite number"
+    if high is None:
+        return f"{'>' if low_open else '>='} {low}"
+    return f"in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+
+
+def _check_value(key: str, value, rule: tuple) -> None:
+    import math
+
+    from rltorch.errors import ConfigError
+
+    low, high, low_open, high_open = rule
+    number = float(value)
+    ok = math.isfinite(number)
+    ok = ok and (low is None or (number > low if low_open else number >= low))
+    ok = ok and (high is None or (number < high if high_open else number <= high))
+    if not ok:
+        raise ConfigError(f"{key} must be {_describe(rule)}, got {value!r}")
+
+
+def numeric_fields(schema: type) -> list[str]:
+    """Names of a schema's int / float / list-of-int fields (what VALUE_RULES must cover)."""
+    import dataclasses
+
+    numeric = ("int", "float", "list[int]")
+    return [
+        f.name
+        for f in dataclasses.fields(schema)
+        if any(str(f.type).replace(" | None", "") == kind for kind in numeric)
+    ]
+
+
+def validate_values(cfg) -> None:
+    """Checks every numeric value of a composed config against :data:`VALUE_RULES`; the first bad
+    one is a ConfigError naming its key and what is allowed (``algo.lr must be > 0, got inf``)."""
+    import dataclasses
+
+    from omegaconf import DictConfig, OmegaConf
+
+    def visit(node, prefix: str) -> None:
+        schema = OmegaConf.get_type(node)
+        if not dataclasses.is_dataclass(schema):
+            return
+        for name in numeric_fields(schema):
+            value = node.get(name)
+            if value is None:
+                continue
+            rule = VALUE_RULES.get(name, _ANY)
+            for item in value if OmegaConf.is_list(value) else [value]:
+                _check_value(f"{prefix}{name}", item, rule)
+        for name in node:
+            child = node.get(name)
+            if isinstance(child, DictConfig):
+                visit(child, f"{prefix}{name}.")
+
+    visit(cfg, "")

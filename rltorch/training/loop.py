@@ -33,7 +33,7 @@ from rltorch.algorithms.base import Algorithm
 from rltorch.errors import ConfigError
 from rltorch.training import checkpoint as ckpt
 from rltorch.training.builders import EnvInfo, build_env, env_info, parameter_norm
-from rltorch.training.config import typed_config
+from rltorch.training.config import typed_config, validate_values
 from rltorch.training.evaluation import EvalResult, evaluate
 from rltorch.training.logging import RunLogger, config_markdown
 
@@ -42,6 +42,7 @@ log = logging.getLogger("rltorch.train")
 SUMMARY_FILE = "summary.json"
 CONFIG_FILE = "config.yaml"
 CHECKPOINT_DIR = "checkpoints"
+LOCK_FILE = ".lock"
 
 
 @dataclass
@@ -84,31 +85,32 @@ def build_parts(cfg, *, env_seed: int) -> Parts:
     return Parts(env=env, eval_env=eval_env, info=info, algorithm=algorithm)
 
 
-def _check_schedule(cfg) -> None:
+def check_config(cfg) -> None:
+    """Every numeric key against its rule (:func:`validate_values`), then what spans several keys or
+    needs torch; each failure is one ConfigError naming the key."""
+    validate_values(cfg)
     algo = cfg.algo
-    if int(cfg.train.total_steps) < 1:
-        raise ConfigError(f"train.total_steps must be >= 1, got {cfg.train.total_steps}")
-    if int(algo.frames_per_batch) < 1 or int(algo.frames_per_batch) % int(cfg.env.num_envs):
+    if int(algo.frames_per_batch) % int(cfg.env.num_envs):
         raise ConfigError(
             f"algo.frames_per_batch ({algo.frames_per_batch}) must be a positive multiple of env.num_envs "
             f"({cfg.env.num_envs})"
         )
-    rate = algo.get("updates_per_step", 1.0)
-    if float(rate) < 0 or not math.isfinite(float(rate)):
-        raise ConfigError(f"algo.updates_per_step must be a finite number >= 0, got {rate}")
-    if int(cfg.eval.episodes) < 1:
-        raise ConfigError(f"eval.episodes must be >= 1, got {cfg.eval.episodes}")
-    for key in (
-        "eval.every",
-        "checkpoint.every",
-        "logger.scalars_every",
-        "logger.histograms_every",
-        "logger.surfaces_every",
-        "logger.video_every",
-        "algo.learning_starts",
-    ):
-        if int(OmegaConf.select(cfg, key, default=0)) < 0:
-            raise ConfigError(f"{key} must be >= 0, got {OmegaConf.select(cfg, key)}")
+    for group in ("approximator", "actor"):
+        node = cfg.get(group)
+        if node is not None and node.init == "uniform" and float(node.init_low) > float(node.init_high):
+            raise ConfigError(
+                f"{group}.init_low ({node.init_low}) must be <= {group}.init_high ({node.init_high})"
+            )
+    try:
+        device = torch.device(str(cfg.train.device))
+    except RuntimeError:
+        raise ConfigError(
+            f"train.device={cfg.train.device!r} is not a torch device (cpu, cuda, cuda:0, mps)"
+        ) from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"train.device={cfg.train.device!r}: this torch build has no CUDA device; use cpu")
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"train.device={cfg.train.device!r} is not supported; use cpu or cuda")
 
 
 @dataclass
@@ -456,11 +458,14 @@ def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
     """
     cfg = _as_config(cfg)
     run_dir = Path(run_dir).absolute()
-    run_dir.mkdir(parents=True, exist_ok=True)
     checkpoint_dir = run_dir / CHECKPOINT_DIR
     summary_path = run_dir / SUMMARY_FILE
+    check_config(cfg)
+    if resume and not (run_dir / CONFIG_FILE).is_file():
+        raise ConfigError(
+            f"resume: {run_dir} holds no rltorch run (no {CONFIG_FILE}); start a new run instead"
+        )
     torch.set_num_threads(int(cfg.train.num_threads))
-    _check_schedule(cfg)
 
     remove_stale_temp_files(run_dir)
     latest = ckpt.latest_checkpoint(checkpoint_dir)
@@ -481,6 +486,39 @@ def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
     counters, eval_history = Counters(), []
     if state is not None:
         counters, eval_history = restore(parts, state, latest, cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)  # only once the config has built: a bad input leaves nothing
+    lock = lock_run_directory(run_dir)
+    try:
+        return _train_locked(cfg, run_dir, state, latest, parts, counters, eval_history, resume)
+    finally:
+        lock.close()
+
+
+def lock_run_directory(run_dir: Path):
+    """An exclusive ``flock`` on ``<run_dir>/.lock`` for the life of the run: a second writer (two
+    runs with one ``hydra.run.dir``, two ``resume=`` at once) is refused naming the holder's pid.
+    The OS drops the lock when its process dies, so a killed run's lock is simply taken over."""
+    import fcntl
+
+    handle = open(run_dir / LOCK_FILE, "a+")  # noqa: SIM115 (held open for the whole run)
+    try:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "unknown"
+        handle.close()
+        raise ConfigError(
+            f"{run_dir} is in use by another run (pid {holder}); wait for it or use another directory"
+        ) from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(str(os.getpid()))
+    handle.flush()
+    return handle
+
+
+def _train_locked(cfg, run_dir, state, latest, parts, counters, eval_history, resume) -> dict:
+    summary_path = run_dir / SUMMARY_FILE
     saved = cfg.copy()
     with open_dict(saved):
         saved.resume = None
