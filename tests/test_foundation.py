@@ -322,3 +322,14 @@ def test_per_parameter_reduction_steps_each_head_entry_toward_its_weighted_batch
     torch.testing.assert_close(theta.detach(), expected, atol=1e-5, rtol=0)
     with pytest.raises(ConfigError, match="per_parameter' applies to update='averaging' only"):
         ApproxQLoss(q, gamma=0.0, update="standard", reduction="per_parameter")
+
+
+def test_learn_online_refuses_a_theta0_of_the_wrong_shape():
+    from rltorch.approximators import OneHot
+    from rltorch.envs import CleaningRobotEnv
+    from rltorch.errors import ConfigError
+    from rltorch.learning import learn_online
+
+    env = CleaningRobotEnv(batch_size=2, start_states=(2, 3))
+    with pytest.raises(ConfigError, match=r"theta0 must broadcast to \(2, 6, 2\)"):
+        learn_online(env, OneHot(6), gamma=0.5, alpha=0.2, num_steps=10, theta0=torch.zeros(5, 2))

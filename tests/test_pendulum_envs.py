@@ -421,3 +421,13 @@ def test_collector_batches_are_consistent_transitions():
             assert (counts[:, 1:][done[:, :-1]] == 0).all()
     finally:
         collector.shutdown()
+
+
+def test_a_nan_action_is_one_clear_error():
+    from rltorch.errors import ConfigError
+
+    env = TorchPendulumEnv(batch_size=3, seed=0)
+    td = env.reset()
+    td["action"] = torch.tensor([[0.0], [float("nan")], [1.0]])
+    with pytest.raises(ConfigError, match="action must be finite"):
+        env.step(td)

@@ -202,7 +202,12 @@ class _BatchedPendulum(EnvBase):
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        state, reward = self.dynamics(tensordict.get("state"), tensordict.get("action"))
+        action = tensordict.get("action")
+        if not bool(torch.isfinite(action).all()):
+            raise ConfigError(
+                f"action must be finite, got {action[~torch.isfinite(action)][:3].tolist()} among the copies"
+            )
+        state, reward = self.dynamics(tensordict.get("state"), action)
         count = tensordict.get("step_count") + 1
         truncated = count >= self.max_steps
         return TensorDict(

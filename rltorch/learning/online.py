@@ -74,7 +74,15 @@ def learn_online(
     learners = env.batch_size[0]
     q_function = LinearQ(features, env.mdp.num_actions, ensemble=(learners,))
     if theta0 is not None:
-        q_function.set_theta(theta0.expand_as(q_function.theta))
+        theta0 = torch.as_tensor(theta0, dtype=q_function.theta.dtype)
+        try:
+            theta0 = theta0.expand_as(q_function.theta)
+        except RuntimeError:
+            raise ConfigError(
+                f"theta0 must broadcast to {tuple(q_function.theta.shape)} (learners, features, actions), "
+                f"got shape {tuple(theta0.shape)}"
+            ) from None
+        q_function.set_theta(theta0)
     value_network = TensorDictModule(q_function, in_keys=[in_key], out_keys=["action_value"])
     loss = ApproxQLoss(
         value_network, gamma=gamma, update=update, target=target, delay_value=False, reduction="sum"
