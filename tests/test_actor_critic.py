@@ -283,7 +283,7 @@ def test_replay_form_matches_a_hand_computation_on_a_tiny_batch():
     [
         ["algo=actor_critic"],
         ["algo=cacla", "actor=rbf", "approximator=rbf"],
-        ["algo=cacla_var", "actor=fuzzy", "approximator=fuzzy", "algo.critic_update=averaging"],
+        ["algo=cacla_var", "actor=fuzzy", "approximator=fuzzy", "algo.update=averaging"],
         ["algo=cacla", "algo.estimator=td_lambda", "actor=cmac", "approximator=cmac"],
         ["algo=actor_critic_replay", "algo.updates_per_step=0.25"],
         ["algo=actor_critic_replay", "algo.loss=ddpg", "algo.updates_per_step=0.25"],
@@ -318,7 +318,7 @@ def test_every_actor_critic_trains_checkpoints_and_resumes(tmp_path, overrides):
         ),
         (["algo=actor_critic_replay", "algo.loss=sac"], r"algo.loss='sac' is not one of \['ddpg', 'td3'\]"),
         (["algo=actor_critic", "env=cleaning_robot"], "algo='actor_critic' needs a continuous"),
-        (["algo=actor_critic", "algo.critic_update=averaging"], "critic_update='averaging' needs normalized"),
+        (["algo=actor_critic", "algo.update=averaging"], "critic_update='averaging' needs normalized"),
         (["actor=rbf"], "algo='approx_q' has no actor"),
     ],
 )

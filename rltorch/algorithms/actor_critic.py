@@ -38,13 +38,13 @@ class ActorCritic(Algorithm):
 
     discrete_actions = False
     uses_actor = True
-    state_keys = ("actor_rule", "critic_update", "estimator", "optimizer", "actor_squash")
+    state_keys = ("actor_rule", "update", "estimator", "optimizer", "actor_squash")
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
         algo = cfg.algo
         check_choice(algo.actor_rule, "algo.actor_rule", ACTOR_RULES)
-        check_choice(algo.critic_update, "algo.critic_update", UPDATES)
+        check_choice(algo["update"], "algo.update", UPDATES)  # DictConfig.update is a method
         check_choice(algo.estimator, "algo.estimator", ESTIMATORS)
         check_choice(algo.optimizer, "algo.optimizer", OPTIMIZERS)
         self.actor = build_actor(cfg.actor, info, squash=algo.actor_squash)
@@ -56,7 +56,7 @@ class ActorCritic(Algorithm):
             self.actor,
             self.critic,
             gamma=algo.gamma,
-            critic_update=algo.critic_update,
+            critic_update=algo["update"],
             actor_rule=algo.actor_rule,
             estimator=algo.estimator,
             lmbda=algo.lmbda,

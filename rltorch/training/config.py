@@ -95,9 +95,7 @@ class ActorCriticConfig:
 
     name: str = "actor_critic"  # the algorithm (one of ALGORITHM_SCHEMAS)
     actor_rule: str = "deck"  # deck (w = Delta, slide 51) | cacla (w = [Delta > 0]) | cacla_var (repeat ceil(Delta / sqrt(var)) times)
-    critic_update: str = (
-        "standard"  # standard (gradient rule, slide 49) | averaging (deck 001; normalized critic features)
-    )
+    update: str = "standard"  # the critic's rule: standard (gradient, slide 49) | averaging (deck 001; normalized features)
     estimator: str = "td0"  # td0 (slide 52) | td_lambda (TorchRL's TD(lambda) over each copy's frames_per_batch / num_envs steps)
     lmbda: float = 0.9  # lambda of estimator=td_lambda
     gamma: float = 0.98  # discount factor
