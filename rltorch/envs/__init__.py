@@ -7,6 +7,7 @@ from collections.abc import Callable
 from torchrl.envs import EnvBase
 
 from rltorch.envs.cartpole import CartPoleEnv
+from rltorch.envs.cascade import CascadeCartPoleEnv
 from rltorch.envs.cleaning_robot import CleaningRobotEnv, cleaning_robot_mdp
 from rltorch.envs.divergence import DivergenceEnv, divergence_mdp, divergence_threshold
 from rltorch.envs.finite import FiniteMDPEnv
@@ -51,6 +52,7 @@ ENVIRONMENTS: dict[str, Callable[..., EnvBase]] = {
     "dc_motor_pendulum": DCMotorPendulumEnv,
     "gym_pendulum": _gym_pendulum,
     "cartpole": CartPoleEnv,
+    "cartpole_cascade": CascadeCartPoleEnv,
 }
 
 
@@ -64,6 +66,7 @@ def make_env(name: str, **kwargs) -> EnvBase:
 __all__ = [
     "ENVIRONMENTS",
     "CartPoleEnv",
+    "CascadeCartPoleEnv",
     "CleaningRobotEnv",
     "DCMotorPendulumEnv",
     "DivergenceEnv",

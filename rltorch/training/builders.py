@@ -119,6 +119,14 @@ STATE_SPACES: dict[str, Callable[[], StateSpace]] = {
     "pendulum": lambda: _pendulum_state(TorchPendulumEnv),
     "gym_pendulum": lambda: _pendulum_state(TorchPendulumEnv),
     "dc_motor_pendulum": lambda: _pendulum_state(DCMotorPendulumEnv),
+    # the inner loop's view (theta - theta_ref, theta_dot) of the cascade cart-pole is its observation
+    "cartpole_cascade": lambda: StateSpace(
+        *ENVIRONMENTS["cartpole_cascade"].state_bounds,
+        (),
+        ENVIRONMENTS["cartpole_cascade"].observation_names,
+        nn.Identity(),
+        nn.Identity(),
+    ),
 }
 
 DEFAULT_MAX_STEPS = 1000
