@@ -38,13 +38,16 @@ def value_policy_figure(
     names=("theta", "thetadot"),
     policy_label: str = "u",
     title: str | None = None,
+    labels: tuple[str, str] | None = None,
 ):
-    """Two heat maps side by side: V(x) = max_u Q(x, u) (critic) and the greedy action h(x) (actor)."""
+    """Two heat maps side by side: the value (critic) and the action (actor) over a 2-D state;
+    ``labels`` default to Q-learning's (max_u Q(x, u), greedy u)."""
     extent = [float(axis0[0]), float(axis0[-1]), float(axis1[0]), float(axis1[-1])]
     fig, (ax_v, ax_h) = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
+    value_label, action_label = labels or ("max_u Q(x, u)", f"greedy {policy_label}")
     for ax, data, label, cmap in (
-        (ax_v, value, "max_u Q(x, u)", "viridis"),
-        (ax_h, policy, f"greedy {policy_label}", "coolwarm"),
+        (ax_v, value, value_label, "viridis"),
+        (ax_h, policy, action_label, "coolwarm"),
     ):
         image = ax.imshow(np.asarray(data), origin="lower", aspect="auto", extent=extent, cmap=cmap)
         ax.set_xlabel(names[0])

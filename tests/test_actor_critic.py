@@ -387,6 +387,8 @@ def test_actor_critic_tensorboard_tags_and_critic_actor_surfaces(tmp_path):
     _, parts = load_run(tmp_path / "run")
     figure = surface_figure(parts, title="critic V(x) and actor h(x)")
     assert figure is not None and len(figure.axes) >= 2
+    titles = [axis.get_title() for axis in figure.axes]
+    assert "critic V(x)" in titles and "actor h(x)" in titles
 
 
 def test_foreach_soft_update_equals_torchrl_soft_update():

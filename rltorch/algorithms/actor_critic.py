@@ -38,6 +38,7 @@ class ActorCritic(Algorithm):
 
     discrete_actions = False
     uses_actor = True
+    surface_labels = ("critic V(x)", "actor h(x)")
     state_keys = ("actor_rule", "update", "estimator", "optimizer", "actor_squash")
 
     def __init__(self, cfg, info):

@@ -35,6 +35,7 @@ class ReplayActorCritic(Algorithm):
 
     discrete_actions = False
     uses_actor = True
+    surface_labels = ("critic Q(x, h(x))", "actor h(x)")
     state_keys = ("loss", "buffer_size", "actor_squash")
 
     def __init__(self, cfg, info):

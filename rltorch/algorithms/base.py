@@ -47,6 +47,7 @@ class Algorithm(nn.Module):
 
     discrete_actions: ClassVar[bool] = True  # the env's action is an index (continuous envs get a grid)
     uses_actor: ClassVar[bool] = False  # reads the ``actor`` config group
+    surface_labels: ClassVar[tuple[str, str]] = ("max_u Q(x, u)", "greedy u")  # value_and_action's panels
     state_keys: ClassVar[
         tuple[str, ...]
     ] = ()  # algo keys that shape the saved state (checkpoint fingerprint)

@@ -351,7 +351,13 @@ def surface_figure(parts: Parts, *, title: str | None = None, device: str = "cpu
         return None
     value, action = surfaces
     return value_policy_figure(
-        axis0, axis1, value.cpu(), action[..., 0].cpu(), names=space.names, title=title
+        axis0,
+        axis1,
+        value.cpu(),
+        action[..., 0].cpu(),
+        names=space.names,
+        title=title,
+        labels=parts.algorithm.surface_labels,
     )
 
 
