@@ -122,6 +122,7 @@ class ApproxQ(Algorithm):
         super().__init__(cfg, info)
         algo = cfg.algo
         self.value_network = build_q_network(cfg.approximator, info)
+        self.observation_key = self.value_network.in_keys[0]
         self.greedy_policy = TensorDictSequential(
             self.value_network, QValueModule(action_space="categorical")
         )
@@ -135,15 +136,11 @@ class ApproxQ(Algorithm):
         self.target = algo.target
         self.trainable = [p for p in self.loss.parameters() if p.requires_grad]
 
-    def transition_keys(self) -> list:
-        key = self.value_network.in_keys[0]
-        return [key, "action", ("next", key), ("next", "reward"), ("next", "terminated"), ("next", "done")]
-
     def transitions(self, batch: TensorDictBase) -> TensorDictBase:
         data = super().transitions(batch)
         if self.target == "sarsa":
             # SARSA's u' for replay: drawn from the current behaviour policy at x' (the on-policy target)
-            key = self.value_network.in_keys[0]
+            key = self.observation_key
             with torch.no_grad():
                 probe = TensorDict({key: data.get(("next", key))}, batch_size=data.batch_size)
                 self.acting_policy(probe)

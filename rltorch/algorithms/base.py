@@ -77,8 +77,10 @@ class Algorithm(nn.Module):
             check_positive(self.grad_clip, "algo.grad_clip")
 
     # -- experience -----------------------------------------------------------------------------
+    observation_key = "observation"  # what the networks read ("state" for one-hot Q)
+
     def transition_keys(self) -> list:
-        key = "observation"
+        key = self.observation_key
         return [key, "action", ("next", key), ("next", "reward"), ("next", "terminated"), ("next", "done")]
 
     def transitions(self, batch: TensorDictBase) -> TensorDictBase:

@@ -20,10 +20,9 @@ import math
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.data import Composite, Unbounded
 
-from rltorch.envs.pendulum import _as_batch_size, _as_dtype, _as_max_steps
+from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.errors import ConfigError, check_choice, check_positive
 
 __all__ = ["CartPoleEnv"]
@@ -31,7 +30,7 @@ __all__ = ["CartPoleEnv"]
 _INTEGRATORS = ("euler", "semi_implicit_euler")
 
 
-class CartPoleEnv(EnvBase):
+class CartPoleEnv(BatchedTorchEnv):
     """Gymnasium's CartPole-v1 (Barto, Sutton & Anderson 1983), batched in torch, force input.
 
     With F = clip(a, -force_max, force_max), M = m_c + m_p, h = m_p l (l is *half* the pole):
@@ -146,27 +145,7 @@ class CartPoleEnv(EnvBase):
             shape=shape,
         )
         self.state_spec = Composite(**state_entries(), shape=shape)
-        self.action_spec = Bounded(
-            -self.force_max,
-            self.force_max,
-            shape=(*shape, 1),
-            dtype=self.dtype,
-            device=self.device,
-        )
-        self.reward_spec = Unbounded(shape=(*shape, 1), dtype=self.dtype, device=self.device)
-        self.done_spec = Composite(
-            {
-                key: Categorical(2, shape=(*shape, 1), dtype=torch.bool, device=self.device)
-                for key in ("done", "terminated", "truncated")
-            },
-            shape=shape,
-        )
-
-    def _set_seed(self, seed: int | None) -> None:
-        """Seeds the env's generator; ``None`` draws a seed from torch's global generator."""
-        if seed is None:
-            seed = int(torch.empty((), dtype=torch.int64).random_())
-        self.rng.manual_seed(int(seed))
+        self._set_control_specs(self.force_max)
 
     def _initial_state(self) -> torch.Tensor:
         """U[reset_low, reset_high) per copy and coordinate, from the env's generator."""

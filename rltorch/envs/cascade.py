@@ -53,12 +53,12 @@ import math
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.data import Bounded, Composite, Unbounded
 
 from rltorch.control import PID
+from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.envs.cartpole import CartPoleEnv
-from rltorch.envs.pendulum import StateBounds, _as_batch_size, _as_dtype, _as_max_steps
+from rltorch.envs.pendulum import StateBounds
 from rltorch.errors import ConfigError, check_positive
 
 __all__ = ["CascadeCartPoleEnv"]
@@ -86,7 +86,7 @@ def _finite_positive(value, name: str) -> float:
     return number
 
 
-class CascadeCartPoleEnv(EnvBase):
+class CascadeCartPoleEnv(BatchedTorchEnv):
     """The cart-pole with an outer PID position loop; the agent closes the inner angle loop.
 
     Args:
@@ -249,23 +249,7 @@ class CascadeCartPoleEnv(EnvBase):
             shape=shape,
         )
         self.state_spec = Composite(**state_entries(), shape=shape)
-        self.action_spec = Bounded(
-            -self.force_max, self.force_max, shape=(*shape, 1), dtype=self.dtype, device=self.device
-        )
-        self.reward_spec = Unbounded(shape=(*shape, 1), dtype=self.dtype, device=self.device)
-        self.done_spec = Composite(
-            {
-                key: Categorical(2, shape=(*shape, 1), dtype=torch.bool, device=self.device)
-                for key in ("done", "terminated", "truncated")
-            },
-            shape=shape,
-        )
-
-    def _set_seed(self, seed: int | None) -> None:
-        """Seeds the generator of starts and references; ``None`` draws a seed from torch's."""
-        if seed is None:
-            seed = int(torch.empty((), dtype=torch.int64).random_())
-        self.rng.manual_seed(int(seed))
+        self._set_control_specs(self.force_max)
 
     # -- pieces ---------------------------------------------------------------------------------
     def _draw_reference(self) -> torch.Tensor:

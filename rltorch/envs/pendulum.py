@@ -24,14 +24,12 @@ from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.data import Bounded, Composite, Unbounded
 
+from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.errors import ConfigError, check_positive
 
 __all__ = ["DCMotorPendulumEnv", "StateBounds", "TorchPendulumEnv", "angle_normalize"]
-
-_DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
 class StateBounds(NamedTuple):
@@ -46,35 +44,7 @@ def angle_normalize(theta: torch.Tensor) -> torch.Tensor:
     return torch.remainder(theta + math.pi, 2 * math.pi) - math.pi
 
 
-def _as_batch_size(batch_size) -> torch.Size:
-    if isinstance(batch_size, bool):
-        raise ConfigError(f"batch_size must be an int or a shape of ints >= 1, got {batch_size!r}")
-    if isinstance(batch_size, int):
-        batch_size = (batch_size,)
-    try:
-        dims = tuple(int(d) for d in batch_size)
-    except TypeError:
-        raise ConfigError(f"batch_size must be an int or a shape of ints >= 1, got {batch_size!r}") from None
-    if any(d < 1 for d in dims):
-        raise ConfigError(f"batch_size must be an int or a shape of ints >= 1, got {batch_size!r}")
-    return torch.Size(dims)
-
-
-def _as_dtype(dtype) -> torch.dtype:
-    if isinstance(dtype, str):
-        dtype = _DTYPES.get(dtype.removeprefix("torch."), dtype)
-    if dtype not in _DTYPES.values():
-        raise ConfigError(f"dtype={dtype!r} is not one of {sorted(_DTYPES)}")
-    return dtype
-
-
-def _as_max_steps(max_steps) -> int:
-    if isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps < 1:
-        raise ConfigError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-    return int(max_steps)
-
-
-class _BatchedPendulum(EnvBase):
+class _BatchedPendulum(BatchedTorchEnv):
     """Specs, partial resets, seeding and truncation shared by both pendulums."""
 
     _supports_set_state = True
@@ -126,27 +96,7 @@ class _BatchedPendulum(EnvBase):
             shape=shape,
         )
         self.state_spec = Composite(**state_entries(), shape=shape)
-        self.action_spec = Bounded(
-            -self.max_action,
-            self.max_action,
-            shape=(*shape, 1),
-            dtype=self.dtype,
-            device=self.device,
-        )
-        self.reward_spec = Unbounded(shape=(*shape, 1), dtype=self.dtype, device=self.device)
-        self.done_spec = Composite(
-            {
-                key: Categorical(2, shape=(*shape, 1), dtype=torch.bool, device=self.device)
-                for key in ("done", "terminated", "truncated")
-            },
-            shape=shape,
-        )
-
-    def _set_seed(self, seed: int | None) -> None:
-        """Seeds the env's generator; ``None`` draws a seed from torch's global generator."""
-        if seed is None:
-            seed = int(torch.empty((), dtype=torch.int64).random_())
-        self.rng.manual_seed(int(seed))
+        self._set_control_specs(self.max_action)
 
     def _uniform(self, high: torch.Tensor) -> torch.Tensor:
         """Samples U[-high, high) per copy with the env's generator."""
