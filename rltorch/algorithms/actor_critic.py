@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictSequential
 
 from rltorch.algorithms.base import Algorithm, optimizer_step
 from rltorch.errors import check_choice, check_positive
@@ -30,7 +29,12 @@ def build_gaussian_exploration(cfg_exploration, info) -> GaussianExploration:
         int(cfg_exploration.steps),
         name="algo.exploration",
     )
-    return GaussianExploration(info.action_low, info.action_high, schedule)
+    return GaussianExploration(
+        info.action_low,
+        info.action_high,
+        schedule,
+        random_prob=float(cfg_exploration.get("random_prob", 0.0)),
+    )
 
 
 class ActorCritic(Algorithm):
@@ -39,7 +43,7 @@ class ActorCritic(Algorithm):
     discrete_actions = False
     uses_actor = True
     surface_labels = ("critic V(x)", "actor h(x)")
-    state_keys = ("actor_rule", "update", "estimator", "optimizer", "actor_squash")
+    state_keys = ("actor_rule", "update", "estimator", "optimizer", "actor_squash", "input_norm")
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
@@ -48,11 +52,11 @@ class ActorCritic(Algorithm):
         check_choice(algo["update"], "algo.update", UPDATES)  # DictConfig.update is a method
         check_choice(algo.estimator, "algo.estimator", ESTIMATORS)
         check_choice(algo.optimizer, "algo.optimizer", OPTIMIZERS)
-        self.actor = build_actor(cfg.actor, info, squash=algo.actor_squash)
-        self.critic = build_state_value(cfg.approximator, info)
+        self.actor = build_actor(cfg.actor, self.network_info, squash=algo.actor_squash)
+        self.critic = build_state_value(cfg.approximator, self.network_info)
         self.exploration = build_gaussian_exploration(algo.exploration, info)
-        self.acting_policy = TensorDictSequential(self.actor, self.exploration)
-        self.eval_policy = self.actor
+        self.acting_policy = self.policy(self.actor, self.exploration)
+        self.eval_policy = self.policy(self.actor)
         self.loss = ActorCriticLoss(
             self.actor,
             self.critic,
@@ -112,4 +116,5 @@ class ActorCritic(Algorithm):
         return {"actor": self.actor, "critic": self.critic}
 
     def value_and_action(self, observation):
+        observation = self.network_observation(observation)
         return self.loss.value(observation), self.actor.module(observation)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictSequential
 from torchrl.objectives import DDPGLoss, TD3Loss
 
 from rltorch.algorithms.actor_critic import build_gaussian_exploration
@@ -36,7 +35,7 @@ class ReplayActorCritic(Algorithm):
     discrete_actions = False
     uses_actor = True
     surface_labels = ("critic Q(x, h(x))", "actor h(x)")
-    state_keys = ("loss", "buffer_size", "actor_squash")
+    state_keys = ("loss", "buffer_size", "actor_squash", "input_norm", "her.enabled")
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
@@ -47,11 +46,11 @@ class ReplayActorCritic(Algorithm):
             raise ConfigError(f"algo.tau must be in (0, 1], got {algo.tau}")
         if int(algo.policy_delay) < 1:
             raise ConfigError(f"algo.policy_delay must be >= 1, got {algo.policy_delay}")
-        self.actor = build_actor(cfg.actor, info, squash=algo.actor_squash)
-        self.critic = build_state_action_value(cfg.approximator, info)
+        self.actor = build_actor(cfg.actor, self.network_info, squash=algo.actor_squash)
+        self.critic = build_state_action_value(cfg.approximator, self.network_info)
         self.exploration = build_gaussian_exploration(algo.exploration, info)
-        self.acting_policy = TensorDictSequential(self.actor, self.exploration)
-        self.eval_policy = self.actor
+        self.acting_policy = self.policy(self.actor, self.exploration)
+        self.eval_policy = self.policy(self.actor)
         self.kind = algo.loss
         half_range = float(((info.action_high - info.action_low) / 2).mean())
         if self.kind == "td3":
@@ -83,7 +82,9 @@ class ReplayActorCritic(Algorithm):
         self.critic_optimizer = make_optimizer(
             "adam", self.critic_parameters, check_positive(algo.critic_lr, "algo.critic_lr")
         )
-        self.replay_buffer = build_replay_buffer(algo, cfg.train.device)
+        self.replay_buffer = build_replay_buffer(
+            algo, cfg.train.device, info, int(algo.frames_per_batch) // int(cfg.env.num_envs)
+        )
         self.register_buffer("critic_updates", torch.zeros((), dtype=torch.int64))
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -120,6 +121,7 @@ class ReplayActorCritic(Algorithm):
         return {"actor": self.actor, "critic": self.critic_params}
 
     def value_and_action(self, observation):
+        observation = self.network_observation(observation)
         action = self.actor.module(observation)
         params = self.critic_params[0] if self.kind == "td3" else self.critic_params
         with params.to_module(self.critic):

@@ -11,7 +11,7 @@ or Polyak). Q-learning, SARSA and expected-SARSA targets; double Q.
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.modules import QValueModule
 from torchrl.objectives import HardUpdate
@@ -116,23 +116,26 @@ class ApproxQ(Algorithm):
         "target_update",
         "double_q",
         "reduction",
+        "input_norm",
+        "her.enabled",
     )
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
         algo = cfg.algo
-        self.value_network = build_q_network(cfg.approximator, info)
-        self.observation_key = self.value_network.in_keys[0]
-        self.greedy_policy = TensorDictSequential(
-            self.value_network, QValueModule(action_space="categorical")
-        )
+        self.value_network = build_q_network(cfg.approximator, self.network_info)
+        if self.value_network.in_keys[0] == "state":
+            self.observation_key = "state"
+        self.greedy_policy = self.policy(self.value_network, QValueModule(action_space="categorical"))
         self.exploration = build_exploration(algo.exploration, info.num_actions)
         self.acting_policy = TensorDictSequential(self.greedy_policy, self.exploration)
         self.eval_policy = self.greedy_policy
         self.loss = build_loss(algo, self.value_network)
         self.optimizer = build_optimizer(algo, self.loss)
         self.target_updater = build_target_updater(algo, self.loss)
-        self.replay_buffer = build_replay_buffer(algo, cfg.train.device)
+        self.replay_buffer = build_replay_buffer(
+            algo, cfg.train.device, info, int(algo.frames_per_batch) // int(cfg.env.num_envs)
+        )
         self.target = algo.target
         self.trainable = [p for p in self.loss.parameters() if p.requires_grad]
 
@@ -140,9 +143,8 @@ class ApproxQ(Algorithm):
         data = super().transitions(batch)
         if self.target == "sarsa":
             # SARSA's u' for replay: drawn from the current behaviour policy at x' (the on-policy target)
-            key = self.observation_key
             with torch.no_grad():
-                probe = TensorDict({key: data.get(("next", key))}, batch_size=data.batch_size)
+                probe = data.get("next").select(*self.acting_policy.in_keys)
                 self.acting_policy(probe)
             data.set(("next", "action"), probe.get("action"))
         return data
@@ -182,6 +184,6 @@ class ApproxQ(Algorithm):
     def value_and_action(self, observation):
         if self.info.action_values is None:
             return None
-        q = self.value_network.module(observation)
+        q = self.value_network.module(self.network_observation(observation))
         value, greedy = q.max(-1)
         return value, self.info.action_values[greedy]

@@ -23,10 +23,11 @@ from typing import ClassVar
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictSequential
 from torch import nn
 
 from rltorch.errors import ConfigError, check_discount, check_positive
-from rltorch.training.builders import EnvInfo
+from rltorch.training.builders import EnvInfo, build_network_input
 
 
 def optimizer_step(optimizer, loss: torch.Tensor, parameters: list[torch.Tensor], grad_clip) -> torch.Tensor:
@@ -67,6 +68,8 @@ class Algorithm(nn.Module):
         if not self.uses_actor and cfg.get("actor") is not None:
             raise ConfigError(f"algo={algo.name!r} has no actor; drop actor={cfg.actor.name}")
         self.info = info
+        # goal-conditioned envs and algo.input_norm: networks read z = norm([x, g]) ("network_input")
+        self.network_input, self.network_info = build_network_input(algo, info)
         self.gamma = check_discount(algo.gamma, "algo.gamma")
         self.reward_scale = float(algo.reward_scale)
         self.frames_per_batch = int(algo.frames_per_batch)
@@ -77,20 +80,41 @@ class Algorithm(nn.Module):
             check_positive(self.grad_clip, "algo.grad_clip")
 
     # -- experience -----------------------------------------------------------------------------
-    observation_key = "observation"  # what the networks read ("state" for one-hot Q)
+    observation_key = (
+        "observation"  # what the collector's observation is stored under ("state" for one-hot Q)
+    )
+
+    def policy(self, *modules: nn.Module) -> TensorDictSequential:
+        """``modules`` run in turn, behind the :class:`NetworkInput` when the networks read one."""
+        first = () if self.network_input is None else (self.network_input,)
+        return TensorDictSequential(*first, *modules)
 
     def transition_keys(self) -> list:
-        key = self.observation_key
-        return [key, "action", ("next", key), ("next", "reward"), ("next", "terminated"), ("next", "done")]
+        keys = [self.observation_key]
+        if self.info.goal_dim:
+            keys += ["desired_goal", "achieved_goal"]
+        step = ["action", ("next", "reward"), ("next", "terminated"), ("next", "done")]
+        return keys + [("next", key) for key in keys] + step
 
     def transitions(self, batch: TensorDictBase) -> TensorDictBase:
-        """The batch's learning data: the transition keys, rewards scaled by ``algo.reward_scale``."""
+        """The batch's learning data: the transition keys, rewards scaled by ``algo.reward_scale``.
+
+        Replay learners get it flattened env-major ([copies, steps] -> [copies * steps]), so each
+        copy's episodes stay contiguous (what hindsight relabelling needs). The input normaliser's
+        statistics are updated here, from every collected transition.
+        """
         data = batch.select(*self.transition_keys())
         if self.replay_buffer is not None:
             data = data.reshape(-1)
         if self.reward_scale != 1.0:
             data.set(("next", "reward"), data.get(("next", "reward")) * self.reward_scale)
+        if self.network_input is not None:
+            self.network_input.update_stats(data)
         return data
+
+    def prepare(self, data: TensorDictBase) -> TensorDictBase:
+        """A (replayed, relabelled) batch as the networks read it: z for x and x' when they read one."""
+        return data if self.network_input is None else self.network_input.prepare(data)
 
     def num_updates(self, frames: int, env_steps: int, credit: float) -> tuple[int, float]:
         """Updates after a batch of ``frames`` env steps, and the carried fractional credit.
@@ -153,6 +177,15 @@ class Algorithm(nn.Module):
 
     def networks(self) -> dict[str, nn.Module]:
         raise NotImplementedError
+
+    def network_observation(self, observation: torch.Tensor) -> torch.Tensor:
+        """Observations [.., d] as the networks read them (normalised under ``algo.input_norm``)."""
+        if self.network_input is None:
+            return observation
+        if self.info.goal_dim:
+            raise ValueError("a goal-conditioned network reads [observation, goal], not an observation alone")
+        norm = self.network_input.norm
+        return observation if norm is None else norm(observation)
 
     def value_and_action(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
         """V(x) (or max_u Q) [..] and the policy's action [.., d] at observations (surfaces)."""

@@ -10,6 +10,7 @@ from rltorch.envs.cartpole import CartPoleEnv
 from rltorch.envs.cascade import CascadeCartPoleEnv
 from rltorch.envs.cleaning_robot import CleaningRobotEnv, cleaning_robot_mdp
 from rltorch.envs.divergence import DivergenceEnv, divergence_mdp, divergence_threshold
+from rltorch.envs.fetch import FETCH_TASKS, FetchEnv, goal_reward, make_fetch
 from rltorch.envs.finite import FiniteMDPEnv
 from rltorch.envs.maze import MazeEnv, maze_mdp
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
@@ -53,6 +54,7 @@ ENVIRONMENTS: dict[str, Callable[..., EnvBase]] = {
     "gym_pendulum": _gym_pendulum,
     "cartpole": CartPoleEnv,
     "cartpole_cascade": CascadeCartPoleEnv,
+    **{task: make_fetch(task) for task in FETCH_TASKS},
 }
 
 
@@ -70,12 +72,15 @@ __all__ = [
     "CleaningRobotEnv",
     "DCMotorPendulumEnv",
     "DivergenceEnv",
+    "FETCH_TASKS",
+    "FetchEnv",
     "FiniteMDPEnv",
     "MazeEnv",
     "TorchPendulumEnv",
     "cleaning_robot_mdp",
     "divergence_mdp",
     "divergence_threshold",
+    "goal_reward",
     "make_env",
     "maze_mdp",
 ]

@@ -13,14 +13,14 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
-from tensordict import TensorDict
-from tensordict.nn import TensorDictModule
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
-from torchrl.data import Bounded, LazyTensorStorage, RandomSampler, ReplayBuffer
+from torchrl.data import Bounded, HERReplayBuffer, LazyTensorStorage, RandomSampler, ReplayBuffer
 from torchrl.envs import DoubleToFloat, StepCounter, TransformedEnv
 
 from rltorch.approximators import (
@@ -36,7 +36,8 @@ from rltorch.approximators import (
     RBFGrid,
     TileCoding,
 )
-from rltorch.envs import ENVIRONMENTS, make_env
+from rltorch.approximators.normalizer import RunningNorm
+from rltorch.envs import ENVIRONMENTS, FETCH_TASKS, make_env
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
 from rltorch.errors import ConfigError, check_choice, check_positive
 
@@ -89,6 +90,10 @@ class EnvInfo:
     action_low: torch.Tensor | None = None  # [d] bounds of the continuous action (None: native discrete)
     action_high: torch.Tensor | None = None
     discrete: bool = True  # the built env's action is an index in 0..num_actions-1
+    goal_dim: int = 0  # goal-conditioned envs (Fetch): size of desired_goal / achieved_goal
+    goal_reward: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None  # r(achieved, desired)
+    has_success: bool = False  # the env writes ``is_success``
+    observation_key: str = "observation"  # what the networks read (NETWORK_INPUT behind a NetworkInput)
 
     @property
     def action_dim(self) -> int:
@@ -185,7 +190,7 @@ def build_env(
         raise ConfigError(
             f"algo={algorithm!r} needs a continuous (bounded) action space; env {cfg_env.name!r} has "
             f"discrete actions ({type(action_spec).__name__}): use algo=approx_q, or a continuous env "
-            f"(pendulum, gym_pendulum, dc_motor_pendulum)"
+            f"(pendulum, gym_pendulum, dc_motor_pendulum, cartpole, the Fetch tasks)"
         )
     if discrete and continuous:
         env.append_transform(ActionGrid(cfg_env.num_actions))
@@ -223,6 +228,10 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
             nn.Identity(),
             None,
         )
+    observation_keys = env.full_observation_spec_unbatched.keys()
+    goal_dim = 0
+    if "desired_goal" in observation_keys and "achieved_goal" in observation_keys:
+        goal_dim = int(env.full_observation_spec_unbatched["desired_goal"].shape[-1])
     max_steps = cfg_env.max_steps or getattr(base, "max_steps", None)
     if max_steps is None and cfg_env.name == "gym_pendulum":
         max_steps = 200
@@ -239,7 +248,83 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
         action_low=action_low,
         action_high=action_high,
         discrete=discrete,
+        goal_dim=goal_dim,
+        goal_reward=base.reward_function() if goal_dim and hasattr(base, "reward_function") else None,
+        has_success="is_success" in observation_keys,
     )
+
+
+NETWORK_INPUT = "network_input"
+
+
+class NetworkInput(TensorDictModuleBase):
+    """z = norm([observation, desired_goal]) -> ``network_input``: what the networks read when the env is
+    goal-conditioned or ``algo.input_norm`` is on.
+
+    The goal is joined here, inside the model and after sampling, never by an env or buffer
+    transform: hindsight replay rewrites ``desired_goal`` in sampled transitions, and z must follow.
+    ``norm`` is a :class:`RunningNorm` (mean/std, clipped) or None; its statistics are updated by
+    :meth:`update_stats` from collected data (observations, desired and achieved goals).
+    """
+
+    def __init__(self, keys: list[str], dim: int, norm: RunningNorm | None):
+        super().__init__()
+        self.keys = list(keys)
+        self.in_keys = list(keys)
+        self.out_keys = [NETWORK_INPUT]
+        self.norm = norm
+        self.dim = int(dim)
+
+    def inputs(self, tensordict: TensorDictBase) -> torch.Tensor:
+        return torch.cat([tensordict.get(key) for key in self.keys], -1)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        z = self.inputs(tensordict)
+        tensordict.set(NETWORK_INPUT, z if self.norm is None else self.norm(z))
+        return tensordict
+
+    def prepare(self, data: TensorDictBase) -> TensorDictBase:
+        """Writes z for x and x' (``("next", ...)``) of a batch of transitions."""
+        self(data)
+        if "next" in data:
+            self(data.get("next"))
+        return data
+
+    @torch.no_grad()
+    def update_stats(self, batch: TensorDictBase) -> None:
+        if self.norm is None:
+            return
+        rows = [self.inputs(batch)]
+        if "desired_goal" in self.keys and ("next", "achieved_goal") in batch.keys(True):
+            # the relabelled goals hindsight replay will show the networks are achieved goals
+            rows.append(torch.cat([batch.get("observation"), batch.get(("next", "achieved_goal"))], -1))
+        self.norm.update(torch.cat([row.reshape(-1, self.dim) for row in rows]))
+
+
+def build_network_input(cfg_algo, info: EnvInfo) -> tuple[NetworkInput | None, EnvInfo]:
+    """The :class:`NetworkInput` of an algorithm (None when the networks read the observation itself),
+    and the :class:`EnvInfo` its networks are built from."""
+    normalize = bool(cfg_algo.get("input_norm", False))
+    if not info.goal_dim and not normalize:
+        return None, info
+    if info.observation_key != "observation" or info.num_states is not None:
+        raise ConfigError(f"algo.input_norm needs a vector observation; env {info.name!r} has a finite state")
+    keys = ["observation", "desired_goal"] if info.goal_dim else ["observation"]
+    dim = info.observation_dim + info.goal_dim
+    norm = (
+        RunningNorm(dim, clip=check_positive(cfg_algo.get("input_clip", 5.0), "algo.input_clip"))
+        if normalize
+        else None
+    )
+    view = replace(
+        info,
+        observation_dim=dim,
+        observation_low=None,
+        observation_high=None,
+        state=None,
+        observation_key=NETWORK_INPUT,
+    )
+    return NetworkInput(keys, dim, norm), view
 
 
 class TensorModule(TensorDictModule):
@@ -313,6 +398,11 @@ class InputSpace:
     def state_box(self, approximator: str) -> tuple[torch.Tensor, torch.Tensor, tuple[int, ...], nn.Module]:
         """The physical state box [+ action box], its periodic dims and the input transform."""
         info = self.info
+        if info.observation_key == NETWORK_INPUT:
+            raise ConfigError(
+                f"approximator={approximator!r} reads the physical state, so it cannot read goal-conditioned "
+                f"or normalised inputs (env {info.name!r}, algo.input_norm): use approximator=mlp"
+            )
         if info.state is None:
             raise ConfigError(
                 f"approximator={approximator!r} needs a bounded physical state; env {info.name!r} has none "
@@ -415,7 +505,7 @@ def build_features(cfg_approximator, info: EnvInfo, *, with_action: bool = False
     if name not in APPROXIMATORS:
         raise ConfigError(f"approximator.name={name!r} is unknown; available: {sorted(APPROXIMATORS)}")
     features = APPROXIMATORS[name](cfg_approximator, InputSpace(info, with_action))
-    return features, "state" if name == "one_hot" else "observation"
+    return features, "state" if name == "one_hot" else info.observation_key
 
 
 def build_q_network(cfg_approximator, info: EnvInfo) -> TensorDictModule:
@@ -502,8 +592,22 @@ class HeadTrunkOptimizer:
             optimizer.load_state_dict(optimizer_state)
 
 
-def build_replay_buffer(cfg_algo, device: str = "cpu") -> ReplayBuffer:
-    """Uniform experience replay (deck 000 slide 44): ``buffer_size`` transitions, ``batch_size`` per sample."""
+HER_STRATEGIES = ("future", "final", "episode", "random")
+
+
+def build_replay_buffer(
+    cfg_algo, device: str = "cpu", info: EnvInfo | None = None, steps_per_env: int | None = None
+) -> ReplayBuffer:
+    """Uniform experience replay (deck 000 slide 44): ``buffer_size`` transitions, ``batch_size`` per sample.
+
+    With ``algo.her.enabled``: TorchRL's ``HERReplayBuffer`` (Andrychowicz et al. 2017). A share
+    ``her.ratio`` of each minibatch gets the goal g' = achieved_goal of a later step of the same
+    episode (``future``: x'_{t'} with t' in t..T-1, i.e. achieved goals of steps t+1..T, as in
+    the HER baselines), its reward recomputed as r(achieved', g') by the env's own reward
+    function. Episodes are found from ``("next", "done")`` in the 1-D storage, so every collector
+    batch must hold whole episodes per env copy (``steps_per_env`` a multiple of the episode
+    length) and the capacity must be a multiple of it (no episode split at the wrap).
+    """
     sampler = cfg_algo.get("sampler", "uniform")
     check_choice(sampler, "algo.sampler", SAMPLERS)
     if sampler == "prioritized":
@@ -515,9 +619,40 @@ def build_replay_buffer(cfg_algo, device: str = "cpu") -> ReplayBuffer:
         raise ConfigError(
             f"algo.buffer_size ({cfg_algo.buffer_size}) must be >= algo.batch_size ({cfg_algo.batch_size}) >= 1"
         )
-    return ReplayBuffer(
-        storage=LazyTensorStorage(int(cfg_algo.buffer_size), device=device),
-        sampler=RandomSampler(),
+    storage = LazyTensorStorage(int(cfg_algo.buffer_size), device=device)
+    her = cfg_algo.get("her")
+    if her is None or not her.enabled:
+        return ReplayBuffer(storage=storage, sampler=RandomSampler(), batch_size=int(cfg_algo.batch_size))
+    if info is None or not info.goal_dim or info.goal_reward is None:
+        name = "this env" if info is None else f"env {info.name!r}"
+        raise ConfigError(
+            f"algo.her.enabled=true needs a goal-conditioned env (desired_goal, achieved_goal and a reward "
+            f"function of them); {name} has none: use a Fetch env ({sorted(FETCH_TASKS)}) or algo.her.enabled=false"
+        )
+    check_choice(her.strategy, "algo.her.strategy", HER_STRATEGIES)
+    episode = int(info.max_steps)
+    if steps_per_env is not None and steps_per_env % episode:
+        raise ConfigError(
+            f"algo.her.enabled=true needs whole episodes in every collector batch: algo.frames_per_batch / "
+            f"env.num_envs = {steps_per_env} must be a multiple of the episode length {episode}"
+        )
+    if int(cfg_algo.buffer_size) % episode:
+        raise ConfigError(
+            f"algo.buffer_size ({cfg_algo.buffer_size}) must be a multiple of the episode length {episode} "
+            "with algo.her.enabled=true (an episode must not wrap around the buffer's end)"
+        )
+    reward, scale = info.goal_reward, float(cfg_algo.reward_scale)
+
+    def relabelled_reward(data: TensorDictBase) -> torch.Tensor:
+        return reward(data.get(("next", "achieved_goal")), data.get("desired_goal")) * scale
+
+    return HERReplayBuffer(
+        relabelled_reward,
+        her_ratio=float(her.ratio),
+        strategy=her.strategy,
+        goal_key="desired_goal",
+        achieved_goal_key=("next", "achieved_goal"),
+        storage=storage,
         batch_size=int(cfg_algo.batch_size),
     )
 

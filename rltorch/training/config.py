@@ -40,6 +40,15 @@ class ExplorationConfig:
 
 
 @dataclass
+class HERConfig:
+    """Hindsight experience replay (Andrychowicz et al. 2017) for goal-conditioned envs (Fetch)."""
+
+    enabled: bool = False  # relabel sampled goals (needs an env with desired_goal / achieved_goal)
+    strategy: str = "future"  # future (a later achieved goal of the episode) | final | episode | random
+    ratio: float = 0.8  # share of each minibatch relabelled: 0.8 = 4 relabelled goals per real one
+
+
+@dataclass
 class ApproxQConfig:
     """Approximate Q-learning with experience replay (deck 000 slides 36-45)."""
 
@@ -66,6 +75,9 @@ class ApproxQConfig:
     loss_function: str = "l2"  # l2 (the deck's rule) | smooth_l1 (Huber, standard update only)
     trunk: str = "standard"  # learned trunk under update=averaging: frozen | averaging | standard
     grad_clip: float | None = 10.0  # max global gradient norm; null disables clipping
+    input_norm: bool = False  # networks read (x - mean) / std of all inputs seen, clipped to +-input_clip
+    input_clip: float = 5.0  # clip of the normalised inputs (HER baselines: 5)
+    her: HERConfig = field(default_factory=HERConfig)
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
 
 
@@ -78,6 +90,9 @@ class SigmaConfig(ExplorationConfig):
     start: float = 0.3
     end: float = 0.05
     steps: int = 100_000
+    random_prob: float = (
+        0.0  # probability of a uniformly random action instead (HER baselines' random_eps 0.3)
+    )
 
 
 @dataclass
@@ -112,6 +127,8 @@ class ActorCriticConfig:
     frames_per_batch: int = 16  # env steps per update over all copies (num_envs x steps per copy)
     learning_starts: int = 0  # env steps of uniformly random actions before the first update
     grad_clip: float | None = 10.0  # max global gradient norm per network; null disables clipping
+    input_norm: bool = False  # networks read (x - mean) / std of all inputs seen, clipped to +-input_clip
+    input_clip: float = 5.0  # clip of the normalised inputs
     exploration: SigmaConfig = field(default_factory=SigmaConfig)
 
 
@@ -141,6 +158,9 @@ class ReplayActorCriticConfig:
     policy_noise: float = 0.2  # td3: target smoothing noise std (fraction of the action half-range)
     noise_clip: float = 0.5  # td3: clip of the smoothing noise (fraction of the action half-range)
     grad_clip: float | None = None  # max global gradient norm per network; null disables clipping
+    input_norm: bool = False  # networks read (x - mean) / std of all inputs seen, clipped to +-input_clip
+    input_clip: float = 5.0  # clip of the normalised inputs (HER baselines: 5)
+    her: HERConfig = field(default_factory=HERConfig)
     exploration: SigmaConfig = field(default_factory=lambda: SigmaConfig(start=0.1))
 
 
@@ -236,6 +256,9 @@ class EvalConfig:
 class TrainConfig:
     total_steps: int = 30_000  # env steps (over all copies) of the run
     stop_return: float | None = None  # stop early once an evaluation's mean return reaches this; null = never
+    stop_success_rate: float | None = (
+        None  # stop early once an evaluation's success rate reaches this (goal envs)
+    )
     num_threads: int = 1  # torch intra-op threads (small nets on a shared CPU: 1 is fastest)
     device: str = "cpu"  # torch device of the networks and the collector
 
@@ -378,6 +401,10 @@ VALUE_RULES: dict[str, tuple] = {
     "episodes": _AT_LEAST_1,
     "total_steps": _AT_LEAST_1,
     "stop_return": _ANY,
+    "stop_success_rate": _UNIT,
+    "ratio": _UNIT,
+    "input_clip": _POSITIVE,
+    "random_prob": _UNIT,
     "num_threads": _AT_LEAST_1,
     "seed": _AT_LEAST_0,
 }

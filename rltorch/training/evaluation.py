@@ -1,5 +1,8 @@
 """Batched deterministic evaluation: N greedy episodes at once on an N-copy env.
 
+Goal-conditioned envs (Fetch) also give each episode's success: ``is_success`` at its last step
+(Plappert et al. 2018's success rate).
+
 The evaluation env is reseeded before every evaluation, so each one starts from the same N
 initial states and successive evaluations differ only through the policy. An episode's return is
 the sum of rewards up to and including its first ``done``; copies that finish early keep
@@ -22,6 +25,9 @@ class EvalResult:
     lengths: torch.Tensor  # [N] steps until the first done (max_steps if none)
     wall_time_s: float
     observations: torch.Tensor | None = field(default=None, repr=False)  # [N, T, d] when kept
+    successes: torch.Tensor | None = None  # [N] goal envs: ``is_success`` at the episode's last step
+
+    KEYS = ("return_mean", "return_std", "episodes", "success_rate")
 
     @property
     def return_mean(self) -> float:
@@ -35,8 +41,15 @@ class EvalResult:
     def episodes(self) -> int:
         return int(self.returns.numel())
 
+    @property
+    def success_rate(self) -> float | None:
+        return None if self.successes is None else float(self.successes.float().mean())
+
     def as_dict(self) -> dict:
-        return {"return_mean": self.return_mean, "return_std": self.return_std, "episodes": self.episodes}
+        out = {"return_mean": self.return_mean, "return_std": self.return_std, "episodes": self.episodes}
+        if self.successes is not None:
+            out["success_rate"] = self.success_rate
+        return out
 
 
 @torch.no_grad()
@@ -58,4 +71,10 @@ def evaluate(
     returns = (reward * alive).sum(-1)
     lengths = alive.sum(-1)
     observations = rollout.get("observation") if keep_observations else None
-    return EvalResult(returns.float(), lengths, time.perf_counter() - start, observations)
+    successes = None
+    success = rollout.get(("next", "is_success"), None)
+    if success is not None:
+        success = success.reshape(done.shape)
+        last = (lengths - 1).clamp(min=0, max=success.shape[-1] - 1)
+        successes = success.gather(-1, last.unsqueeze(-1)).squeeze(-1).bool()
+    return EvalResult(returns.float(), lengths, time.perf_counter() - start, observations, successes)

@@ -64,16 +64,28 @@ class GaussianExploration(TensorDictModuleBase):
     (constant, or decaying: linear, exponential, glie) over env steps; like :class:`EpsilonGreedy`
     it explores only under ``ExplorationType.RANDOM``, keeps its step count in a buffer
     (checkpointed), and :meth:`step` advances it. Each action dimension gets its own noise.
+    With ``random_prob`` p > 0 a copy's whole action is instead uniform in [low, high] with
+    probability p (the HER baselines' ``random_eps``).
     """
 
-    def __init__(self, action_low, action_high, schedule: EpsilonSchedule, action_key: str = "action"):
+    def __init__(
+        self,
+        action_low,
+        action_high,
+        schedule: EpsilonSchedule,
+        action_key: str = "action",
+        random_prob: float = 0.0,
+    ):
         super().__init__()
         low = torch.as_tensor(action_low, dtype=torch.float32).reshape(-1)
         high = torch.as_tensor(action_high, dtype=torch.float32).reshape(-1)
         if low.shape != high.shape or not (high > low).all():
             raise ConfigError(f"action bounds need low < high, got low={low.tolist()} high={high.tolist()}")
+        if not 0.0 <= float(random_prob) <= 1.0:
+            raise ConfigError(f"algo.exploration.random_prob must be in [0, 1], got {random_prob}")
         self.schedule = schedule
         self.action_key = action_key
+        self.random_prob = float(random_prob)
         self.in_keys = [action_key]
         self.out_keys = [action_key]
         self.register_buffer("low", low)
@@ -89,9 +101,16 @@ class GaussianExploration(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         sigma = self.sigma
-        if exploration_type() in (ExplorationType.RANDOM, None) and sigma > 0:
-            action = tensordict.get(self.action_key)
-            low, high = self.low.to(action), self.high.to(action)
+        if exploration_type() not in (ExplorationType.RANDOM, None):
+            return tensordict
+        action = tensordict.get(self.action_key)
+        low, high = self.low.to(action), self.high.to(action)
+        if sigma > 0:
             noise = torch.randn_like(action) * (sigma * 0.5 * (high - low))
-            tensordict.set(self.action_key, torch.clamp(action + noise, low, high))
+            action = torch.clamp(action + noise, low, high)
+        if self.random_prob > 0:
+            uniform = low + (high - low) * torch.rand_like(action)
+            pick = torch.rand(action.shape[:-1] + (1,), device=action.device) < self.random_prob
+            action = torch.where(pick, uniform, action)
+        tensordict.set(self.action_key, action)
         return tensordict

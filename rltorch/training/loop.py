@@ -154,7 +154,7 @@ class Run:
         if eval_history and eval_history[-1]["env_steps"] == counters.env_steps:
             newest = eval_history[-1]
             self.last_eval_step = counters.env_steps
-            self.last_eval = {key: newest[key] for key in ("return_mean", "return_std", "episodes")}
+            self.last_eval = {key: newest[key] for key in EvalResult.KEYS if key in newest}
         self.diverged: dict | None = None
         self.trainable = [p for p in parts.algorithm.parameters() if p.requires_grad]
         shape = parts.env.batch_size
@@ -172,8 +172,15 @@ class Run:
     def record_episodes(self, batch: TensorDictBase) -> list[float]:
         reward = batch.get(("next", "reward")).reshape(*batch.batch_size, -1).sum(-1).float().cpu()
         done = batch.get(("next", "done")).reshape(*batch.batch_size, -1).any(-1).cpu()
+        success = batch.get(("next", "is_success"), None)
         if reward.ndim == 1:
             reward, done = reward.unsqueeze(0), done.unsqueeze(0)
+        if success is not None:
+            success = success.reshape(done.shape).cpu()
+            if done.any():
+                self.logger.scalars(
+                    {"train/success_rate": float(success[done].float().mean())}, self.counters.env_steps
+                )
         finished = []
         for t in range(reward.shape[-1]):
             self.episode_return += reward[..., t]
@@ -199,7 +206,7 @@ class Run:
         buffer = algorithm.replay_buffer
         sums: dict[str, torch.Tensor] = {}
         for _ in range(count):
-            stats = algorithm.update(buffer.sample() if buffer is not None else data)
+            stats = algorithm.update(algorithm.prepare(buffer.sample() if buffer is not None else data))
             for key, value in stats.items():
                 value = value.detach()
                 sums[key] = sums[key] + value if key in sums else value
@@ -279,14 +286,14 @@ class Run:
             keep_observations=video and render is not None,
         )
         step = self.counters.env_steps
-        self.logger.scalars(
-            {
-                "eval/return_mean": result.return_mean,
-                "eval/return_std": result.return_std,
-                "eval/episode_length": float(result.lengths.float().mean()),
-            },
-            step,
-        )
+        values = {
+            "eval/return_mean": result.return_mean,
+            "eval/return_std": result.return_std,
+            "eval/episode_length": float(result.lengths.float().mean()),
+        }
+        if result.success_rate is not None:
+            values["eval/success_rate"] = result.success_rate
+        self.logger.scalars(values, step)
         if result.observations is not None:
             length = int(result.lengths[0])
             states = self.parts.info.state.from_observation(result.observations[0, :length].cpu())
@@ -299,13 +306,12 @@ class Run:
                 "updates": self.counters.updates,
                 "wall_time_s": round(self.wall_time(), 3),
                 "train_wall_time_s": round(self.wall_time() - self.eval_time(), 3),
-                "return_mean": result.return_mean,
-                "return_std": result.return_std,
-                "episodes": result.episodes,
+                **result.as_dict(),
             }
         )
+        success = "" if result.success_rate is None else f"  success {result.success_rate:5.2f}"
         self.logger.note(
-            f"step {step:>8d}  eval return {result.return_mean:9.2f} +- {result.return_std:7.2f}  "
+            f"step {step:>8d}  eval return {result.return_mean:9.2f} +- {result.return_std:7.2f}{success}  "
             f"({result.episodes} episodes, {self.wall_time():6.1f} s)"
         )
         return result
@@ -570,6 +576,11 @@ def _loop(run: Run) -> dict:
         auto_register_policy_transforms=False,
     )
     stop_return = cfg.train.stop_return
+    stop_success = cfg.train.get("stop_success_rate")
+    if stop_success is not None and not parts.info.has_success:
+        raise ConfigError(
+            f"train.stop_success_rate needs an env with a success signal; {parts.info.name!r} has none"
+        )
     stopped_early = False
     every = {
         key: int(OmegaConf.select(cfg, key))
@@ -614,6 +625,8 @@ def _loop(run: Run) -> dict:
                 video = video_on and _due(step, previous, every["logger.video_every"])
                 result = run.evaluate(video=video)
                 if stop_return is not None and result.return_mean >= float(stop_return):
+                    stopped_early = True
+                if stop_success is not None and result.success_rate >= float(stop_success):
                     stopped_early = True
             if run.logger.bar is not None:
                 postfix = {
