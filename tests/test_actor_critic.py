@@ -391,13 +391,126 @@ def test_actor_critic_tensorboard_tags_and_critic_actor_surfaces(tmp_path):
     assert "critic V(x)" in titles and "actor h(x)" in titles
 
 
+def _ddpg_parts():
+    cfg = compose_config([*QUIET, "algo=actor_critic_replay", "algo.loss=ddpg", "algo.gamma=0.9"])
+    env = build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+    return cfg, env_info(cfg.env, env)
+
+
+def _random_transitions(batch: int = 32) -> TensorDict:
+    generator = torch.Generator().manual_seed(3)
+    theta = torch.rand(batch, generator=generator) * 6 - 3
+    obs = torch.stack([theta.cos(), theta.sin(), torch.rand(batch, generator=generator) * 16 - 8], -1)
+    return TensorDict(
+        {
+            "observation": obs,
+            "action": torch.rand(batch, 1, generator=generator) * 4 - 2,
+            ("next", "observation"): obs.roll(1, 0),
+            ("next", "reward"): -torch.rand(batch, 1, generator=generator),
+            ("next", "terminated"): torch.rand(batch, 1, generator=generator) < 0.2,
+            ("next", "done"): torch.rand(batch, 1, generator=generator) < 0.4,
+        },
+        batch_size=[batch],
+    )
+
+
+def test_deterministic_loss_equals_torchrl_ddpg_loss():
+    """Our DDPG losses (direct network calls) against TorchRL's DDPGLoss on the same networks."""
+    from torchrl.objectives import DDPGLoss
+
+    cfg, info = _ddpg_parts()
+    algorithm = build_algorithm(cfg, info)
+    theirs = DDPGLoss(
+        algorithm.actor, algorithm.critic, delay_actor=True, delay_value=True, loss_function="l2"
+    )
+    theirs.make_value_estimator("td0", gamma=0.9)
+    with torch.no_grad():  # both losses' targets are copies of the initial networks: move the online ones
+        for parameter in [*algorithm.actor.parameters(), *algorithm.critic.parameters()]:
+            parameter.add_(0.05 * torch.randn_like(parameter))
+    data = _random_transitions()
+    mine_critic, meta = algorithm.loss.loss_critic(data.clone())
+    their_critic, their_meta = theirs.loss_value(data.clone())
+    assert float(mine_critic) == pytest.approx(float(their_critic), rel=1e-6)
+    assert torch.allclose(meta["target_value"].squeeze(-1), their_meta["target_value"].squeeze(-1), atol=1e-6)
+    their_actor, _ = theirs.loss_actor(data.clone())
+    assert float(algorithm.loss.loss_actor(data.clone())) == pytest.approx(float(their_actor), rel=1e-6)
+
+
+def test_td3_target_is_the_smoothed_minimum_of_the_twin_targets():
+    cfg = compose_config([*QUIET, "algo=actor_critic_replay", "algo.loss=td3", "algo.policy_noise=0"])
+    env = build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+    algorithm = build_algorithm(cfg, env_info(cfg.env, env))
+    loss = algorithm.loss
+    assert len(loss.critics) == 2
+    assert not torch.equal(loss.critics[0].head.theta, loss.critics[1].head.theta)  # independent twins
+    data = _random_transitions()
+    with torch.no_grad():
+        next_obs = data["next", "observation"]
+        next_u = loss.target_actor(next_obs)
+        q = torch.minimum(loss.target_critics[0](next_obs, next_u), loss.target_critics[1](next_obs, next_u))
+        expected = data["next", "reward"] + algorithm.gamma * (~data["next", "terminated"]) * q
+    assert torch.allclose(loss.targets(data), expected)
+    smoothed = compose_config(
+        [*QUIET, "algo=actor_critic_replay", "algo.policy_noise=0.2", "algo.noise_clip=0.5"]
+    )
+    noisy = build_algorithm(smoothed, env_info(smoothed.env, env)).loss
+    assert not torch.allclose(noisy.targets(data), noisy.targets(data))  # smoothing noise on u'
+
+
+def test_target_clip_and_action_penalty():
+    cfg, info = _ddpg_parts()
+    clipped = compose_config(
+        [
+            *QUIET,
+            "algo=actor_critic_replay",
+            "algo.loss=ddpg",
+            "algo.gamma=0.9",
+            "algo.target_low=-0.5",
+            "algo.target_high=0",
+            "algo.action_l2=2",
+        ]
+    )
+    plain, penalised = build_algorithm(cfg, info), build_algorithm(clipped, info)
+    penalised.load_state_dict(plain.state_dict())
+    data = _random_transitions()
+    y = penalised.loss.targets(data)
+    assert torch.equal(y, plain.loss.targets(data).clamp(-0.5, 0.0))
+    with torch.no_grad():
+        u = plain.actor.module(data["observation"])
+        penalty = 2.0 * (u / 2.0).square().mean()  # the pendulum's action half-range is 2
+    assert float(penalised.loss.loss_actor(data)) == pytest.approx(
+        float(plain.loss.loss_actor(data) + penalty), rel=1e-6
+    )
+
+
+def test_polyak_update_moves_every_target_by_tau():
+    cfg, info = _ddpg_parts()
+    algorithm = build_algorithm(cfg, info)
+    loss = algorithm.loss
+    before = {k: v.clone() for k, v in loss.state_dict().items() if k.startswith("target_")}
+    with torch.no_grad():
+        for parameter in [*loss.actor.parameters(), *loss.critics.parameters()]:
+            parameter.add_(1.0)
+    loss.update_targets(0.1)
+    after = {k: v for k, v in loss.state_dict().items() if k.startswith("target_")}
+    online = {
+        k.removeprefix("target_"): v for k, v in loss.state_dict().items() if not k.startswith("target_")
+    }
+    assert len(after) >= 4
+    for key, value in after.items():
+        source = online[key.removeprefix("target_").replace("critics", "critics", 1)]
+        assert torch.allclose(value, 0.9 * before[key] + 0.1 * source), key
+
+
 def test_foreach_soft_update_equals_torchrl_soft_update():
+    """approx_q's fused Polyak step against TorchRL's SoftUpdate on the same loss."""
     from torchrl.objectives import SoftUpdate
 
+    from rltorch.algorithms.approx_q import build_loss
     from rltorch.objectives.updaters import ForeachSoftUpdate
 
-    cfg = compose_config([*QUIET, "algo=actor_critic_replay", "algo.loss=ddpg"])
-    env = build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+    cfg = compose_config([*QUIET, "algo=approx_q"])
+    env = build_env(cfg.env, num_envs=1, seed=0)
     info = env_info(cfg.env, env)
     fused, reference = build_algorithm(cfg, info), build_algorithm(cfg, info)
     reference.load_state_dict(fused.state_dict())
@@ -412,11 +525,12 @@ def test_foreach_soft_update_equals_torchrl_soft_update():
         theirs.step()
     targets = {k: v for k, v in fused.loss.state_dict().items() if "target" in k}
     expected = {k: v for k, v in reference.loss.state_dict().items() if "target" in k}
-    assert targets.keys() == expected.keys() and len(targets) >= 4
+    assert targets.keys() == expected.keys() and len(targets) >= 2
     for key in targets:
         assert torch.allclose(targets[key], expected[key]), key
     initial = {k: v for k, v in build_algorithm(cfg, info).loss.state_dict().items() if "target" in k}
     assert any(not torch.allclose(targets[k], initial[k]) for k in targets)  # the targets did move
+    assert build_loss is not None
 
 
 def test_short_batched_cacla_run_on_the_torch_pendulum_beats_a_random_policy_by_far(tmp_path):

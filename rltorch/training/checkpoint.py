@@ -18,7 +18,7 @@ import torch
 from rltorch.errors import ConfigError
 
 FORMAT = "rltorch.training.checkpoint"
-VERSION = 2  # 2: the algorithm's state under "algorithm", the config fingerprint
+VERSION = 3  # 2: the algorithm's state under "algorithm", the config fingerprint; 3: replay actor-critic targets as modules
 REQUIRED = ("counters", "fingerprint", "algorithm", "rng")
 _NAME = re.compile(r"^step_(\d+)\.pt$")
 

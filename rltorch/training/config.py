@@ -136,13 +136,13 @@ class ActorCriticConfig:
 class ReplayActorCriticConfig:
     """The replay (off-policy) form: a Q-critic Q(x, u), the actor moved along dQ/du (DDPG / TD3).
 
-    TorchRL's ``DDPGLoss`` or ``TD3Loss`` on minibatches from a uniform replay buffer, target
+    DDPG or TD3 losses (``DeterministicActorCriticLoss``) on minibatches from a uniform replay buffer, target
     networks by Polyak averaging, the same Gaussian exploration and approximators as the online
     actor-critic (the critic reads [state, action]).
     """
 
     name: str = "actor_critic_replay"  # the algorithm (one of ALGORITHM_SCHEMAS)
-    loss: str = "td3"  # ddpg (DDPGLoss) | td3 (TD3Loss: twin critics, target smoothing, delayed actor)
+    loss: str = "td3"  # ddpg | td3 (twin critics, target smoothing, delayed actor)
     gamma: float = 0.98  # discount factor
     reward_scale: float = 0.1  # learn on r * reward_scale
     critic_lr: float = 1e-3  # critic learning rate (Adam)
@@ -158,6 +158,9 @@ class ReplayActorCriticConfig:
     policy_noise: float = 0.2  # td3: target smoothing noise std (fraction of the action half-range)
     noise_clip: float = 0.5  # td3: clip of the smoothing noise (fraction of the action half-range)
     grad_clip: float | None = None  # max global gradient norm per network; null disables clipping
+    action_l2: float = 0.0  # actor loss + action_l2 * mean((h(x) - mid) / half)^2 (HER baselines: 1.0)
+    target_low: float | None = None  # clip the TD target y from below; null = no clip (HER baselines: -1 / (1 - gamma))
+    target_high: float | None = None  # clip y from above; null = no clip (HER baselines: 0 for rewards <= 0)
     input_norm: bool = False  # networks read (x - mean) / std of all inputs seen, clipped to +-input_clip
     input_clip: float = 5.0  # clip of the normalised inputs (HER baselines: 5)
     her: HERConfig = field(default_factory=HERConfig)
@@ -403,6 +406,9 @@ VALUE_RULES: dict[str, tuple] = {
     "stop_return": _ANY,
     "stop_success_rate": _UNIT,
     "ratio": _UNIT,
+    "action_l2": _AT_LEAST_0,
+    "target_low": _ANY,
+    "target_high": _ANY,
     "input_clip": _POSITIVE,
     "random_prob": _UNIT,
     "num_threads": _AT_LEAST_1,
