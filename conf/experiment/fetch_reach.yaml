@@ -2,7 +2,9 @@
 # FetchReach-v4 with hindsight experience replay: the replay form of the Gaussian-exploration
 # actor-critic (DDPG) on goal-conditioned inputs norm([observation, desired_goal]), the HER
 # baselines' schedule: 2 copies x 50-step episodes per cycle, 40 updates of batch 256 per cycle,
-# lr 1e-3, Polyak 0.95 per cycle, Gaussian noise 0.2 plus 30% random actions, gamma 0.98.
+# lr 1e-3, Polyak 0.95 per cycle, Gaussian noise 0.2 plus 30% random actions, gamma 0.98, with
+# 2 x 64 networks (the baselines' 3 x 256 need as many env steps here at 3-4 times the update
+# cost: scripts/bench_fetch.py; experiment=fetch_push keeps 3 x 256).
 defaults:
   - override /algo: actor_critic_replay
   - override /env: fetch_reach
@@ -35,11 +37,11 @@ algo:
     start: 0.2
     random_prob: 0.3
 approximator:
-  hidden: [256, 256, 256]
+  hidden: [64, 64]
   init: normal
   init_std: 0.01
 actor:
-  hidden: [256, 256, 256]
+  hidden: [64, 64]
   init: normal
   init_std: 0.01
 eval:

@@ -1,0 +1,412 @@
+"""Benchmark: FetchReach-v4 with hindsight replay against Stable-Baselines3, and Fetch throughput.
+
+    python scripts/bench_fetch.py [--seeds 0 1 2] [--learners ddpg_her q_her sb3_sac] [--throughput]
+
+Every learner runs in its own process, one after another, single-threaded. Each is evaluated
+every 500 env steps on 20 deterministic episodes (fixed goals) and stops at the first evaluation
+with success rate >= 0.95 (the stopping rule), or at 5,000 env steps (rltorch's Q-learning:
+10,000). Reported per run: env steps and seconds until then (``startup``: process start to the
+first env step; ``train``: from the first env step, evaluation time excluded; ``whole`` = both),
+and ``judged``: the stopped policy's success rate on 20 goals that neither training nor the
+stopping rule saw (gymnasium resets with seeds 50,000-50,019, success = ``is_success`` at step 50).
+
+Learners: ``ddpg_her`` = ``experiment=fetch_reach`` (the replay actor-critic, DDPG + HER with the
+HER baselines' schedule, 2 x 64 networks), ``ddpg_her_large`` the same with the baselines' 3 x 256,
+``q_her`` = ``experiment=fetch_reach_q`` (approximate Q-learning, 81 discrete actions, HER),
+``sb3_sac`` = SB3 SAC + HerReplayBuffer with rl-zoo's FetchReach settings (future, 4 goals, batch
+256, gamma 0.95, lr 1e-3, learning_starts 1000, [64, 64], one critic, VecNormalize observations;
+rl-zoo's TimeFeatureWrapper is left out, sb3-contrib is not installed). SB3 needs the ``bench``
+extra. ``--throughput`` prints env steps/s (raw gymnasium, the TorchRL env in one process and in
+worker processes, through the training collector) and updates/s at batch 256.
+"""
+
+from __future__ import annotations
+
+import time
+
+PROCESS_START = time.time()
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+THRESHOLD = 0.95
+EVAL_EVERY = 500
+EVAL_EPISODES = 20
+JUDGE_SEEDS = range(50_000, 50_020)
+ENV_ID = "FetchReach-v4"
+LARGE = ["approximator.hidden=[256,256,256]", "actor.hidden=[256,256,256]"]
+PRESETS = {
+    "ddpg_her": ["experiment=fetch_reach"],
+    "ddpg_her_large": ["experiment=fetch_reach", *LARGE],
+    "q_her": ["experiment=fetch_reach_q"],
+}
+CAPS = {"ddpg_her": 5_000, "ddpg_her_large": 5_000, "q_her": 10_000, "sb3_sac": 5_000}
+NAMES = {
+    "ddpg_her": "rltorch DDPG + HER, 2 x 64 (experiment=fetch_reach)",
+    "ddpg_her_large": "rltorch DDPG + HER, 3 x 256 (experiment=fetch_reach, the baselines' size)",
+    "q_her": "rltorch approximate Q + HER, 81 actions (experiment=fetch_reach_q)",
+    "sb3_sac": "SB3 SAC + HerReplayBuffer (rl-zoo FetchReach settings)",
+}
+
+
+def judge(act) -> float:
+    """Success rate of ``act(obs_dict) -> action`` over 20 unseen goals of gymnasium's FetchReach-v4."""
+    import gymnasium as gym
+    import gymnasium_robotics  # noqa: F401
+    import numpy as np
+
+    env = gym.make(ENV_ID)
+    successes = []
+    for seed in JUDGE_SEEDS:
+        obs, _ = env.reset(seed=seed)
+        done, info = False, {}
+        while not done:
+            obs, _, terminated, truncated, info = env.step(np.asarray(act(obs), dtype=np.float32).reshape(4))
+            done = terminated or truncated
+        successes.append(float(info["is_success"]))
+    env.close()
+    return float(np.mean(successes))
+
+
+def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
+    import torch
+    from tensordict import TensorDict
+
+    from rltorch.training import compose_config, load_run, train
+
+    torch.set_num_threads(1)
+    cfg = compose_config(
+        PRESETS[learner]
+        + [
+            f"seed={seed}",
+            f"train.total_steps={max_steps}",
+            f"train.stop_success_rate={THRESHOLD}",
+            f"eval.every={EVAL_EVERY}",
+            f"eval.episodes={EVAL_EPISODES}",
+            "logger=quiet",
+            f"checkpoint.every={max_steps}",
+        ]
+    )
+    summary = train(cfg, out)
+    finished = time.time()
+    _, parts = load_run(out)
+    policy = parts.algorithm.eval_policy
+    grid = parts.info.action_values
+
+    def act(obs):
+        data = TensorDict(
+            {
+                key: torch.as_tensor(obs[key], dtype=torch.float32).unsqueeze(0)
+                for key in ("observation", "desired_goal")
+            },
+            batch_size=[1],
+        )
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = policy(data).get("action")[0]
+        return (action if grid is None else grid[int(action)]).numpy()
+
+    judged = judge(act)
+    startup = finished - PROCESS_START - summary["wall_time_s"]
+    hit = next((h for h in summary["eval_history"] if h["success_rate"] >= THRESHOLD), None)
+    return {
+        "steps_to": hit and hit["env_steps"],
+        "startup_s": startup,
+        "train_s": hit and hit["train_wall_time_s"],
+        "final_steps": summary["env_steps"],
+        "final_success": summary["eval"]["success_rate"],
+        "judged": judged,
+    }
+
+
+def worker_sb3(seed: int, max_steps: int) -> dict:
+    import gymnasium as gym
+    import gymnasium_robotics  # noqa: F401
+    import numpy as np
+    import torch
+    from stable_baselines3 import SAC, HerReplayBuffer
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    torch.set_num_threads(1)
+    env = VecNormalize(DummyVecEnv([lambda: gym.make(ENV_ID)]), norm_obs=True, norm_reward=False)
+    env.seed(seed)
+    eval_env = gym.make(ENV_ID)
+
+    def act(obs):
+        normalized = env.normalize_obs({key: value[None] for key, value in obs.items()})
+        return model.predict(normalized, deterministic=True)[0][0]
+
+    def evaluate() -> float:
+        successes = []
+        for episode in range(EVAL_EPISODES):
+            obs, _ = eval_env.reset(seed=10_000 + episode)
+            done, info = False, {}
+            while not done:
+                obs, _, terminated, truncated, info = eval_env.step(act(obs))
+                done = terminated or truncated
+            successes.append(float(info["is_success"]))
+        return float(np.mean(successes))
+
+    class EvalAndStop(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.history, self.eval_seconds = [], 0.0
+
+        def _on_training_start(self) -> None:
+            self.started = time.perf_counter()
+            self.startup = time.time() - PROCESS_START
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps % EVAL_EVERY:
+                return True
+            began = time.perf_counter()
+            value = evaluate()
+            self.eval_seconds += time.perf_counter() - began
+            train_seconds = time.perf_counter() - self.started - self.eval_seconds
+            self.history.append(
+                {"env_steps": self.num_timesteps, "success_rate": value, "train_s": train_seconds}
+            )
+            return value < THRESHOLD
+
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs={"goal_selection_strategy": "future", "n_sampled_goal": 4},
+        buffer_size=1_000_000,
+        batch_size=256,
+        gamma=0.95,
+        learning_rate=1e-3,
+        learning_starts=1000,
+        ent_coef="auto",
+        policy_kwargs={"net_arch": [64, 64], "n_critics": 1},
+        seed=seed,
+        verbose=0,
+    )
+    callback = EvalAndStop()
+    model.learn(total_timesteps=max_steps, callback=callback)
+    hit = next((h for h in callback.history if h["success_rate"] >= THRESHOLD), None)
+    return {
+        "steps_to": hit and hit["env_steps"],
+        "startup_s": callback.startup,
+        "train_s": hit and hit["train_s"],
+        "final_steps": callback.history[-1]["env_steps"],
+        "final_success": callback.history[-1]["success_rate"],
+        "judged": judge(act),
+    }
+
+
+def throughput() -> None:
+    """Env steps/s and updates/s, each measured alone in this process (one torch thread)."""
+    import gymnasium as gym
+    import gymnasium_robotics  # noqa: F401
+    import torch
+    from torchrl.collectors import Collector, MultiSyncCollector
+
+    from rltorch.algorithms import build_algorithm
+    from rltorch.envs import make_env
+    from rltorch.training import compose_config
+    from rltorch.training.builders import build_env, env_info
+
+    torch.set_num_threads(1)
+    steps = 3000
+    raw = gym.make(ENV_ID)
+    raw.reset(seed=0)
+    began = time.perf_counter()
+    for _ in range(steps):
+        _, _, _, truncated, _ = raw.step(raw.action_space.sample())
+        if truncated:
+            raw.reset()
+    rows = [("raw gymnasium FetchReach-v4, 1 env, this process", steps / (time.perf_counter() - began))]
+
+    def rate(env, label: str) -> None:
+        env.rollout(50, break_when_any_done=False)
+        began = time.perf_counter()
+        data = env.rollout(steps // env.batch_size[0], break_when_any_done=False)
+        rows.append((label, data.numel() / (time.perf_counter() - began)))
+        env.close()
+
+    for copies in (1, 2, 4):
+        rate(
+            make_env("fetch_reach", batch_size=copies, seed=0),
+            f"FetchEnv sync, {copies} copies, this process",
+        )
+    for copies in (2,):
+        rate(
+            make_env("fetch_reach", batch_size=copies, seed=0, vectorization="async"),
+            f"FetchEnv async, {copies} copies in {copies} worker processes",
+        )
+
+    cfg = compose_config(["experiment=fetch_reach", "logger=quiet"])
+    env = build_env(cfg.env, seed=0, discrete=False)
+    algorithm = build_algorithm(cfg, env_info(cfg.env, env))
+    collector = Collector(env, algorithm.acting_policy, frames_per_batch=100, total_frames=steps + 100)
+    began = None
+    for index, _ in enumerate(collector):
+        if index == 0:
+            began = time.perf_counter()
+    rows.append(
+        ("training collector, acting policy, 2 copies, this process", steps / (time.perf_counter() - began))
+    )
+    collector.shutdown()
+
+    def make():
+        from rltorch.envs import make_env as make
+
+        return make("fetch_reach", batch_size=1)
+
+    multi = MultiSyncCollector(
+        [make, make], algorithm.acting_policy, frames_per_batch=100, total_frames=steps + 100
+    )
+    began = None
+    for index, _ in enumerate(multi):
+        if index == 0:
+            began = time.perf_counter()
+    rows.append(("MultiSyncCollector, 2 worker processes x 1 copy", steps / (time.perf_counter() - began)))
+    multi.shutdown()
+
+    for hidden in ("[64,64]", "[256,256,256]"):
+        cfg = compose_config(
+            [
+                "experiment=fetch_reach",
+                "logger=quiet",
+                f"approximator.hidden={hidden}",
+                f"actor.hidden={hidden}",
+            ]
+        )
+        env = build_env(cfg.env, seed=0, discrete=False)
+        algorithm = build_algorithm(cfg, env_info(cfg.env, env))
+        collector = Collector(env, algorithm.acting_policy, frames_per_batch=100, total_frames=1000)
+        for batch in collector:
+            algorithm.replay_buffer.extend(algorithm.transitions(batch))
+        collector.shutdown()
+        buffer = algorithm.replay_buffer
+        for _ in range(20):
+            algorithm.update(algorithm.prepare(buffer.sample()))
+        began = time.perf_counter()
+        for _ in range(200):
+            buffer.sample()
+        sample = (time.perf_counter() - began) / 200
+        batch = algorithm.prepare(buffer.sample())
+        began = time.perf_counter()
+        for _ in range(200):
+            algorithm.update(batch)
+        update = (time.perf_counter() - began) / 200
+        rows.append(
+            (
+                f"HER sample (batch 256), then DDPG update with {hidden} networks: updates/s",
+                1 / (sample + update),
+            )
+        )
+        rows.append(
+            (
+                f"  of which HER sample + relabel ms / DDPG update ms ({hidden})",
+                f"{sample * 1e3:.2f} / {update * 1e3:.2f}",
+            )
+        )
+        env.close()
+    print("| what | per second |\n|---|---:|")
+    for label, value in rows:
+        print(f"| {label} | {value if isinstance(value, str) else f'{value:,.0f}'} |")
+
+
+def run_worker(learner: str, seed: int, max_steps: int) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        result_file = Path(tmp) / "result.json"
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
+        command = [sys.executable, __file__, "--worker", learner, "--seed", str(seed)]
+        command += ["--max-steps", str(max_steps), "--result", str(result_file)]
+        subprocess.run(
+            command, check=True, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        return json.loads(result_file.read_text())
+
+
+def fmt(value, spec: str) -> str:
+    return "never" if value is None else format(value, spec)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument(
+        "--learners",
+        nargs="+",
+        default=["ddpg_her", "ddpg_her_large", "q_her", "sb3_sac"],
+        choices=list(NAMES),
+    )
+    parser.add_argument("--max-steps", type=int, default=0, help="per-learner cap (0: the learner's default)")
+    parser.add_argument("--throughput", action="store_true", help="print the throughput table instead")
+    parser.add_argument("--worker", choices=list(NAMES), help=argparse.SUPPRESS)
+    parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--result", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        cap = args.max_steps or CAPS[args.worker]
+        if args.worker in PRESETS:
+            with tempfile.TemporaryDirectory() as tmp:
+                result = worker_rltorch(args.worker, args.seed, cap, Path(tmp) / "run")
+        else:
+            result = worker_sb3(args.seed, cap)
+        args.result.write_text(json.dumps(result))
+        return
+    print(f"command: python {' '.join(sys.argv)}")
+    if args.throughput:
+        throughput()
+        return
+    print(
+        f"eval every {EVAL_EVERY} env steps x {EVAL_EPISODES} deterministic episodes, stop at success >= {THRESHOLD}; "
+        "1 thread per process, one process at a time\n",
+        flush=True,
+    )
+    rows = []
+    for learner in args.learners:
+        for seed in args.seeds:
+            result = {"learner": learner, "seed": seed, **run_worker(learner, seed, args.max_steps)}
+            rows.append(result)
+            print(json.dumps(result), flush=True)
+    print(
+        "\n| learner | seed | env steps to 0.95 | startup s | train s | whole s | judged on 20 unseen goals |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for row in rows:
+        whole = None if row["train_s"] is None else row["startup_s"] + row["train_s"]
+        print(
+            f"| {NAMES[row['learner']]} | {row['seed']} | {fmt(row['steps_to'], 'd')} | {row['startup_s']:.1f} | "
+            f"{fmt(row['train_s'], '.1f')} | {fmt(whole, '.1f')} | {row['judged']:.2f} |"
+        )
+    medians = {}
+    print()
+    for learner in args.learners:
+        mine = [r for r in rows if r["learner"] == learner]
+        reached = [r for r in mine if r["train_s"] is not None]
+        medians[learner] = (
+            statistics.median(r["train_s"] for r in reached) if len(reached) == len(mine) else None
+        )
+        passed = sum(r["judged"] >= THRESHOLD for r in mine)
+        print(
+            f"{NAMES[learner]}: {len(reached)}/{len(mine)} reach {THRESHOLD}; median "
+            f"{fmt(statistics.median([r['steps_to'] for r in reached]) if reached else None, '.0f')} env steps, "
+            f"{fmt(medians[learner], '.1f')} s training; judged >= {THRESHOLD} in {passed}/{len(mine)}"
+        )
+    if medians.get("sb3_sac"):
+        for learner in PRESETS:
+            if medians.get(learner) is not None:
+                print(
+                    f"training time ratio {learner} / SB3 SAC: {medians[learner] / medians['sb3_sac']:.2f} (goal <= 0.5)"
+                )
+
+
+if __name__ == "__main__":
+    main()
