@@ -16,7 +16,8 @@ HER baselines' schedule, 2 x 64 networks), ``ddpg_her_large`` the same with the 
 ``sb3_sac`` = SB3 SAC + HerReplayBuffer with rl-zoo's FetchReach settings (future, 4 goals, batch
 256, gamma 0.95, lr 1e-3, learning_starts 1000, [64, 64], one critic, VecNormalize observations;
 rl-zoo's TimeFeatureWrapper is left out, sb3-contrib is not installed). SB3 needs the ``bench``
-extra. ``--throughput`` prints env steps/s (raw gymnasium, the TorchRL env in one process and in
+extra. ``--push`` trains ``experiment=fetch_push`` for ``--minutes`` (60) per seed and prints its success
+curve and the final policy's success on 100 unseen goals. ``--throughput`` prints env steps/s (raw gymnasium, the TorchRL env in one process and in
 worker processes, through the training collector) and updates/s at batch 256.
 """
 
@@ -56,15 +57,15 @@ NAMES = {
 }
 
 
-def judge(act) -> float:
-    """Success rate of ``act(obs_dict) -> action`` over 20 unseen goals of gymnasium's FetchReach-v4."""
+def judge(act, env_id: str = ENV_ID, seeds=JUDGE_SEEDS) -> float:
+    """Success rate of ``act(obs_dict) -> action`` over unseen goals (reset seeds ``seeds``) of a Fetch task."""
     import gymnasium as gym
     import gymnasium_robotics  # noqa: F401
     import numpy as np
 
-    env = gym.make(ENV_ID)
+    env = gym.make(env_id)
     successes = []
-    for seed in JUDGE_SEEDS:
+    for seed in seeds:
         obs, _ = env.reset(seed=seed)
         done, info = False, {}
         while not done:
@@ -75,9 +76,67 @@ def judge(act) -> float:
     return float(np.mean(successes))
 
 
-def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
+def rltorch_actor(parts):
+    """``act(obs_dict) -> action`` of a trained run's deterministic policy."""
     import torch
     from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    policy, grid = parts.algorithm.eval_policy, parts.info.action_values
+
+    def act(obs):
+        data = TensorDict(
+            {
+                key: torch.as_tensor(obs[key], dtype=torch.float32).unsqueeze(0)
+                for key in ("observation", "desired_goal")
+            },
+            batch_size=[1],
+        )
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = policy(data).get("action")[0]
+        return (action if grid is None else grid[int(action)]).numpy()
+
+    return act
+
+
+def push(seed: int, minutes: float, out: Path) -> None:
+    """FetchPush-v4 for a wall-time budget: the success curve and the final policy on 100 unseen goals."""
+    import torch
+
+    from rltorch.training import compose_config, load_run, train
+
+    torch.set_num_threads(1)
+    cfg = compose_config(
+        [
+            "experiment=fetch_push",
+            f"seed={seed}",
+            f"train.time_limit_s={minutes * 60}",
+            f"train.stop_success_rate={THRESHOLD}",
+            "logger.progress=false",
+        ]
+    )
+    summary = train(cfg, out)
+    _, parts = load_run(out)
+    judged = judge(rltorch_actor(parts), "FetchPush-v4", range(50_000, 50_100))
+    print(f"\nFetchPush-v4 seed {seed}, run directory {out}")
+    print(
+        "| env steps | minutes (training) | eval success (20 fixed goals) | eval return |\n|---:|---:|---:|---:|"
+    )
+    for entry in summary["eval_history"]:
+        print(
+            f"| {entry['env_steps']:,} | {entry['train_wall_time_s'] / 60:.1f} | {entry['success_rate']:.2f} | "
+            f"{entry['return_mean']:.1f} |"
+        )
+    print(
+        f"final: {summary['env_steps']:,} env steps, {summary['updates']:,} updates, "
+        f"{summary['train_wall_time_s'] / 60:.1f} min training + {summary['eval_wall_time_s'] / 60:.1f} min evaluation; "
+        f"judged on 100 unseen goals: success {judged:.2f} (goal >= 0.9)",
+        flush=True,
+    )
+
+
+def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
+    import torch
 
     from rltorch.training import compose_config, load_run, train
 
@@ -97,23 +156,7 @@ def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
     summary = train(cfg, out)
     finished = time.time()
     _, parts = load_run(out)
-    policy = parts.algorithm.eval_policy
-    grid = parts.info.action_values
-
-    def act(obs):
-        data = TensorDict(
-            {
-                key: torch.as_tensor(obs[key], dtype=torch.float32).unsqueeze(0)
-                for key in ("observation", "desired_goal")
-            },
-            batch_size=[1],
-        )
-        from torchrl.envs.utils import ExplorationType, set_exploration_type
-
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            action = policy(data).get("action")[0]
-        return (action if grid is None else grid[int(action)]).numpy()
-
+    act = rltorch_actor(parts)
     judged = judge(act)
     startup = finished - PROCESS_START - summary["wall_time_s"]
     hit = next((h for h in summary["eval_history"] if h["success_rate"] >= THRESHOLD), None)
@@ -348,6 +391,11 @@ def main() -> None:
     )
     parser.add_argument("--max-steps", type=int, default=0, help="per-learner cap (0: the learner's default)")
     parser.add_argument("--throughput", action="store_true", help="print the throughput table instead")
+    parser.add_argument("--push", action="store_true", help="FetchPush-v4 for --minutes per seed instead")
+    parser.add_argument("--minutes", type=float, default=60.0, help="--push: wall-time budget per seed")
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "runs" / "bench_fetch_push", help="--push: run directories"
+    )
     parser.add_argument("--worker", choices=list(NAMES), help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--result", type=Path, help=argparse.SUPPRESS)
@@ -364,6 +412,10 @@ def main() -> None:
     print(f"command: python {' '.join(sys.argv)}")
     if args.throughput:
         throughput()
+        return
+    if args.push:
+        for seed in args.seeds:
+            push(seed, args.minutes, args.out / f"seed{seed}_{int(time.time())}")
         return
     print(
         f"eval every {EVAL_EVERY} env steps x {EVAL_EPISODES} deterministic episodes, stop at success >= {THRESHOLD}; "

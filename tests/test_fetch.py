@@ -263,6 +263,25 @@ def test_short_fetch_reach_run_beats_random(tmp_path):
     assert random.success_rate <= 0.3
 
 
+def test_tensorboard_has_success_rate_and_a_video(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    cfg = compose_config(
+        ["experiment=fetch_reach", *SMALL, "train.total_steps=200", "eval.every=100", "eval.episodes=2"]
+        + ["logger.progress=false", "checkpoint.every=0"]
+    )
+    summary = train(cfg, tmp_path / "run")
+    assert 0.0 <= summary["eval"]["success_rate"] <= 1.0
+    assert all("success_rate" in entry for entry in summary["eval_history"])
+    events = EventAccumulator(str(tmp_path / "run" / "tensorboard"), size_guidance={"images": 0})
+    events.Reload()
+    tags = events.Tags()
+    assert {"eval/success_rate", "train/success_rate", "eval/return_mean"} <= set(tags["scalars"])
+    if "eval/video" in tags["images"]:  # MuJoCo renders offscreen (EGL) on this machine
+        video = events.Images("eval/video")[-1]
+        assert video.width >= 240 and video.height >= 240
+
+
 def test_bad_inputs_name_the_key():
     with pytest.raises(ConfigError, match="fetch_reachh.*available.*fetch_reach"):
         build_env(compose_config([*REACH, "env.name=fetch_reachh"]).env, discrete=False)

@@ -134,6 +134,8 @@ def test_tensorboard_tags(tmp_path):
     ):
         assert tag in tags["scalars"], tag
     assert "surfaces/value_policy" in tags["images"] and "eval/video" in tags["images"]
+    video = events.Images("eval/video")[-1]
+    assert video.width >= 240 and video.height >= 240  # big enough to watch
     assert any(t.startswith("params/") for t in tags["histograms"])
     assert "config/text_summary" in tags["tensors"]
 

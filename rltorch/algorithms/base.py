@@ -84,10 +84,12 @@ class Algorithm(nn.Module):
         "observation"  # what the collector's observation is stored under ("state" for one-hot Q)
     )
 
-    def policy(self, *modules: nn.Module) -> TensorDictSequential:
-        """``modules`` run in turn, behind the :class:`NetworkInput` when the networks read one."""
-        first = () if self.network_input is None else (self.network_input,)
-        return TensorDictSequential(*first, *modules)
+    def policy(self, *modules: nn.Module) -> nn.Module:
+        """``modules`` run in turn, behind the :class:`NetworkInput` when the networks read one
+        (a single module without one is returned as it is)."""
+        if self.network_input is None:
+            return modules[0] if len(modules) == 1 else TensorDictSequential(*modules)
+        return TensorDictSequential(self.network_input, *modules)
 
     def transition_keys(self) -> list:
         keys = [self.observation_key]

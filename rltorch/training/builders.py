@@ -100,10 +100,13 @@ class EnvInfo:
         return 0 if self.action_low is None else int(self.action_low.numel())
 
 
+VIDEO_SIZE = 240  # pixels of evaluation videos (a side)
+
+
 def _render_pendulum(states: torch.Tensor) -> np.ndarray:
     from rltorch.plots import pendulum_frames
 
-    return pendulum_frames(states[..., 0].cpu().numpy())
+    return pendulum_frames(states[..., 0].cpu().numpy(), size=VIDEO_SIZE)
 
 
 def _pendulum_state(env_cls) -> StateSpace:

@@ -159,7 +159,9 @@ class ReplayActorCriticConfig:
     noise_clip: float = 0.5  # td3: clip of the smoothing noise (fraction of the action half-range)
     grad_clip: float | None = None  # max global gradient norm per network; null disables clipping
     action_l2: float = 0.0  # actor loss + action_l2 * mean((h(x) - mid) / half)^2 (HER baselines: 1.0)
-    target_low: float | None = None  # clip the TD target y from below; null = no clip (HER baselines: -1 / (1 - gamma))
+    target_low: float | None = (
+        None  # clip the TD target y from below; null = no clip (HER baselines: -1 / (1 - gamma))
+    )
     target_high: float | None = None  # clip y from above; null = no clip (HER baselines: 0 for rewards <= 0)
     input_norm: bool = False  # networks read (x - mean) / std of all inputs seen, clipped to +-input_clip
     input_clip: float = 5.0  # clip of the normalised inputs (HER baselines: 5)
@@ -259,9 +261,8 @@ class EvalConfig:
 class TrainConfig:
     total_steps: int = 30_000  # env steps (over all copies) of the run
     stop_return: float | None = None  # stop early once an evaluation's mean return reaches this; null = never
-    stop_success_rate: float | None = (
-        None  # stop early once an evaluation's success rate reaches this (goal envs)
-    )
+    stop_success_rate: float | None = None  # stop once an evaluation's success rate reaches this (goal envs)
+    time_limit_s: float | None = None  # stop once the run's wall time (all segments) reaches this; null: none
     num_threads: int = 1  # torch intra-op threads (small nets on a shared CPU: 1 is fastest)
     device: str = "cpu"  # torch device of the networks and the collector
 
@@ -405,6 +406,7 @@ VALUE_RULES: dict[str, tuple] = {
     "total_steps": _AT_LEAST_1,
     "stop_return": _ANY,
     "stop_success_rate": _UNIT,
+    "time_limit_s": _POSITIVE,
     "ratio": _UNIT,
     "action_l2": _AT_LEAST_0,
     "target_low": _ANY,

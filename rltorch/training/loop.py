@@ -21,18 +21,19 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
-from torchrl.envs.utils import ExplorationType
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from rltorch.algorithms import algorithm_class
 from rltorch.algorithms.base import Algorithm
 from rltorch.errors import ConfigError
 from rltorch.training import checkpoint as ckpt
-from rltorch.training.builders import EnvInfo, build_env, env_info, parameter_norm
+from rltorch.training.builders import VIDEO_SIZE, EnvInfo, build_env, env_info, parameter_norm
 from rltorch.training.config import typed_config, validate_values
 from rltorch.training.evaluation import EvalResult, evaluate
 from rltorch.training.logging import RunLogger, config_markdown
@@ -298,6 +299,10 @@ class Run:
             length = int(result.lengths[0])
             states = self.parts.info.state.from_observation(result.observations[0, :length].cpu())
             self.logger.video("eval/video", render(states), step)
+        elif video and hasattr(self.parts.eval_env.base_env, "render_frames"):
+            frames = self.rendered_episode()
+            if frames is not None:
+                self.logger.video("eval/video", frames, step, fps=25)
         self.segment_eval_time += time.perf_counter() - start
         self.last_eval, self.last_eval_step = result.as_dict(), step
         self.eval_history.append(
@@ -315,6 +320,45 @@ class Run:
             f"({result.episodes} episodes, {self.wall_time():6.1f} s)"
         )
         return result
+
+    def rendered_episode(self):
+        """Frames [T, 3, H, W] of one deterministic episode on a 1-copy env that renders itself
+        (MuJoCo: ``MUJOCO_GL=egl`` offscreen); None, with one notice line, where rendering fails."""
+        if getattr(self, "_render_failed", False):
+            return None
+        cfg_env = self.cfg.env.copy()
+        with open_dict(cfg_env):
+            cfg_env.kwargs["render_size"] = VIDEO_SIZE
+        frames = []
+        try:
+            env = build_env(
+                cfg_env,
+                num_envs=1,
+                seed=int(self.cfg.eval.seed),
+                discrete=self.parts.info.discrete,
+                algorithm=self.cfg.algo.name,
+                device=self.cfg.train.device,
+            )
+            try:
+                start = env.reset()
+                frames.append(env.base_env.render_frames()[0])
+                with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+                    env.rollout(
+                        self.parts.info.max_steps,
+                        self.parts.algorithm.eval_policy,
+                        auto_reset=False,
+                        tensordict=start,
+                        callback=lambda env_, _: frames.append(env_.base_env.render_frames()[0]),
+                    )
+            finally:
+                env.close()
+        except Exception as error:  # no OpenGL context here: say so once, keep training
+            self._render_failed = True
+            self.logger.warn(
+                f"eval/video: rendering is not available here ({type(error).__name__}: {error}); no videos"
+            )
+            return None
+        return np.stack(frames).transpose(0, 3, 1, 2).copy()
 
     # -- checkpoints ----------------------------------------------------------------------------
     def state(self) -> dict:
@@ -582,6 +626,7 @@ def _loop(run: Run) -> dict:
             f"train.stop_success_rate needs an env with a success signal; {parts.info.name!r} has none"
         )
     stopped_early = False
+    time_limit = cfg.train.get("time_limit_s")
     every = {
         key: int(OmegaConf.select(cfg, key))
         for key in (
@@ -637,6 +682,9 @@ def _loop(run: Run) -> dict:
                 if run.last_eval is not None:
                     postfix["eval"] = f"{run.last_eval['return_mean']:.1f}"
                 run.logger.advance(frames, **postfix)
+            if time_limit is not None and run.wall_time() >= float(time_limit):
+                run.logger.note(f"time limit train.time_limit_s={time_limit} reached at env step {step}")
+                stopped_early = True
             if step >= total_steps or stopped_early:
                 break
             if _due(step, previous, every["checkpoint.every"]):
