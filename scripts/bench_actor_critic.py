@@ -16,7 +16,7 @@ whose mean return is >= -200 (the stopping rule). Reported per run:
 Learners: ``online`` is rltorch's online actor-critic (``experiment=pendulum_actor_critic``,
 trained on the batched torch twin of Pendulum-v1; its stopping evaluation runs on the twin from
 10 fixed start states); ``replay`` its replay form (``experiment=pendulum_actor_critic_replay``,
-TorchRL's DDPGLoss on gymnasium's Pendulum-v1); ``sac`` SB3 SAC (defaults, learning_rate 1e-3); ``ddpg`` SB3 DDPG
+DDPG on gymnasium's Pendulum-v1); ``sac`` SB3 SAC (defaults, learning_rate 1e-3); ``ddpg`` SB3 DDPG
 with rl-zoo's Pendulum-v1 settings (gamma 0.98, buffer 2e5, learning_starts 1e4, Gaussian action
 noise 0.1, net [400, 300]). SB3's stopping evaluation uses gymnasium resets with seeds
 10,000-10,009. SB3 needs the ``bench`` extra (``pip install -c constraints.txt -e .[bench]``).
