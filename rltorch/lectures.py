@@ -7,6 +7,7 @@ one on y) for standard and averaging sample-based DP.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -73,15 +74,69 @@ def averaging_bias_example() -> dict[str, float]:
 
     Built as a model with two sample states, one action each leading to a terminal state with
     reward 1 and 2, and one feature phi = (0.5, 1); solved by :func:`sample_based_q_iteration`.
+
+    ``standard`` and ``averaging`` use the raw phi: averaging weights each target by phi,
+    (0.5 * 1 + 1 * 2) / (0.5 + 1) = 5/3, which is the deck's number and its fixed-point check
+    (1 - 5/3) 0.5 + (2 - 5/3) 1 = 0. With the deck's own normalised features phi_bar =
+    phi / sum_j phi_j (= 1 here, one feature) both targets weigh the same and averaging gives
+    their mean, 1.5 (``averaging_normalized``); the deck's example is therefore the averaging
+    operator on unnormalised features, and so is what we compute for it.
     """
     mdp = FiniteMDP.deterministic(
         torch.tensor([[2], [2], [2]]), torch.tensor([[1.0], [2.0], [0.0]]), torch.tensor([False, False, True])
     )
     features = torch.tensor([[0.5], [1.0], [0.0]])
-    return {
+    out = {
         update: float(sample_based_q_iteration(mdp, features, 0.0, update=update).theta.squeeze())
         for update in UPDATES
     }
+    normalized = features / features.sum(-1, keepdim=True).clamp_min(1e-30)
+    out["averaging_normalized"] = float(
+        sample_based_q_iteration(mdp, normalized, 0.0, update="averaging").theta.squeeze()
+    )
+    return out
+
+
+def divergence_threshold_exact(gamma: float, alpha: float) -> float:
+    """The h above which online standard updates with step size ``alpha`` diverge (deck 001's example).
+
+    What :func:`divergence_experiment` iterates (``online_value_iteration``, V(s) = theta s,
+    theta_0 = 1 > 0, terminal successors valued through the approximator): at s = 0.5 the target
+    is gamma max(V(0.5), V(1)) = gamma theta, so theta <- theta + alpha (gamma theta - 0.5 theta) 0.5
+    = (1 + alpha c) theta with c = 0.5 gamma - 0.25; at s = 1 the target is 0, so
+    theta <- (1 - alpha) theta. A trial of K visits to s = 0.5 multiplies theta by
+    (1 + alpha c)^K (1 - alpha); with E[K] = h, log theta drifts by
+    h log(1 + alpha c) + log(1 - alpha) per trial (a random walk when K is random), so theta grows
+    without bound (almost surely) exactly when
+
+        h > h*(gamma, alpha) = -log(1 - alpha) / log(1 + alpha c),
+
+    and decays to 0 when h < h*. The deck's h > 1 / c sums the increments to first order in alpha
+    and is the limit alpha -> 0; for every alpha > 0, h* > 1 / c (0.2 and gamma = 0.9: 5.689, not 5).
+    The mean E[theta] (not the typical run) already grows for h > 1 / c + alpha, carried by rare
+    long stays at s = 0.5. Infinite (never diverges) for gamma <= 0.5.
+    """
+    slope = 0.5 * gamma - 0.25
+    if slope <= 0:
+        return float("inf")
+    return -math.log1p(-alpha) / math.log1p(alpha * slope)
+
+
+def divergence_growth_rate_exact(gamma: float, h: float, alpha: float) -> float:
+    """E[log theta] gained per step by online standard updates: (h log(1 + alpha c) + log(1 - alpha)) / (h + 1).
+
+    A trial is K visits to s = 0.5 and one to s = 1 (mean length h + 1 steps); its sign is the sign
+    of h - :func:`divergence_threshold_exact`, for theta > 0.
+    """
+    slope = 0.5 * gamma - 0.25
+    return (h * math.log1p(alpha * slope) + math.log1p(-alpha)) / (h + 1)
+
+
+def _leaving_behaviour(h: float) -> torch.Tensor:
+    """Action 1.0 (to the absorbing s = 1) with probability 1/h, the nine others uniformly."""
+    behaviour = torch.full((10,), (1 - 1 / h) / 9)
+    behaviour[-1] = 1 / h
+    return behaviour
 
 
 @dataclass
@@ -92,6 +147,7 @@ class DivergenceRow:
     update: str
     diverged_fraction: float
     max_abs_theta: float
+    exact_threshold: float = float("nan")
 
 
 def divergence_experiment(
@@ -106,15 +162,17 @@ def divergence_experiment(
     """Online value iteration on deck 001's example; the agent leaves s = 0.5 with probability 1/h.
 
     h is the mean number of visits to s = 0.5 per trial (uniform exploration over the ten
-    actions gives h = 10). Standard updates must diverge exactly when h > 1 / (0.5 gamma - 0.25).
+    actions gives h = 10). ``threshold`` is the deck's h > 1 / (0.5 gamma - 0.25), the
+    small-step-size limit; ``exact_threshold`` is :func:`divergence_threshold_exact` for this
+    ``alpha``: standard updates diverge (almost surely, given enough steps) exactly when h is
+    above it, and decay to 0 below it. A run counts as diverged when |theta| passes 1e6 within
+    ``num_steps``, so just above the threshold, where the growth is slow, the fraction is below 1.
     """
     mdp = divergence_mdp()
     features = STATE_VALUES.unsqueeze(-1)
     rows = []
     for gamma in gammas:
         for h in hs:
-            behaviour = torch.full((10,), (1 - 1 / h) / 9)
-            behaviour[-1] = 1 / h
             for update in UPDATES:
                 result = online_value_iteration(
                     mdp,
@@ -123,7 +181,7 @@ def divergence_experiment(
                     alpha=alpha,
                     num_steps=num_steps,
                     update=update,
-                    behaviour=behaviour,
+                    behaviour=_leaving_behaviour(h),
                     runs=runs,
                     seed=seed,
                 )
@@ -135,9 +193,39 @@ def divergence_experiment(
                         update,
                         float(result.diverged.float().mean()),
                         float(result.max_abs_theta.median()),
+                        divergence_threshold_exact(gamma, alpha),
                     )
                 )
     return rows
+
+
+def divergence_growth_rate(
+    gamma: float, h: float, *, alpha: float = 0.2, runs: int = 1024, num_steps: int = 2000, seed: int = 0
+) -> dict[str, float]:
+    """Measured mean log(theta_T / theta_0) / T of standard online value iteration, and the exact rate.
+
+    The sign tells growth (> 0) from decay (< 0) long before |theta| reaches a divergence bound,
+    which is what distinguishes h just above :func:`divergence_threshold_exact` from h just below.
+    """
+    result = online_value_iteration(
+        divergence_mdp(),
+        STATE_VALUES.unsqueeze(-1),
+        gamma=gamma,
+        alpha=alpha,
+        num_steps=num_steps,
+        update="standard",
+        behaviour=_leaving_behaviour(h),
+        runs=runs,
+        bound=1e30,
+        seed=seed,
+    )
+    theta = result.theta.squeeze(-1).double()
+    return {
+        "measured": float(theta.log().mean()) / num_steps,
+        "exact": divergence_growth_rate_exact(gamma, h, alpha),
+        "grew_fraction": float((theta > 1.0).double().mean()),
+        "hit_bound": float(result.diverged.double().mean()),
+    }
 
 
 @dataclass
@@ -152,6 +240,13 @@ class MazeProblem:
         return sample_based_q_iteration(
             self.mdp, self.features, gamma, update=update, groups=self.groups, **kwargs
         )
+
+
+def centre_goal_layout(size: int = 51) -> list[str]:
+    """An empty maze with the goal in the centre cell (size // 2, size // 2), as an ASCII layout."""
+    rows = ["." * size for _ in range(size)]
+    rows[size // 2] = "." * (size // 2) + "G" + "." * (size - size // 2 - 1)
+    return rows
 
 
 def maze_problem(layout="empty", size: int = 51) -> MazeProblem:
@@ -177,13 +272,19 @@ def maze_discount_sweep(
     sweep: str = "in_place",
     max_iterations: int = 20_000,
     tol: float = 1e-6,
+    dtype: torch.dtype | None = None,
 ) -> dict[str, dict[str, torch.Tensor]]:
-    """Value-function error against the discount for standard and averaging DP (deck 001 figure)."""
+    """Value-function error against the discount for standard and averaging DP (deck 001 figure).
+
+    ``dtype`` is the planners' precision (default float32; the lecture tables use float64).
+    """
     problem = maze_problem(layout)
-    exact = q_iteration(problem.mdp, gammas, max_iterations=10_000)
+    exact = q_iteration(problem.mdp, gammas, max_iterations=10_000, dtype=dtype)
     out = {}
     for update in UPDATES:
-        result = problem.plan(gammas, update, sweep=sweep, max_iterations=max_iterations, tol=tol)
+        result = problem.plan(
+            gammas, update, sweep=sweep, max_iterations=max_iterations, tol=tol, dtype=dtype
+        )
         out[update] = {
             "mae": value_error(problem, result.q, exact.values, "mae"),
             "mse": value_error(problem, result.q, exact.values, "mse"),
@@ -201,10 +302,15 @@ def maze_convergence(
     record_every: int = 100,
     layout="empty",
     sweep: str = "in_place",
+    dtype: torch.dtype | None = None,
 ) -> dict[str, tuple[list[int], torch.Tensor]]:
-    """Value-function error against the number of iterations (deck 001, "Convergence in the Empty Maze")."""
+    """Value-function error against the number of iterations (deck 001, "Convergence in the Empty Maze").
+
+    In float32 (the default ``dtype``) standard DP's error at gamma = 1 stops falling at float32's
+    resolution of values in the hundreds; float64 shows the curve below it.
+    """
     problem = maze_problem(layout)
-    v_star = q_iteration(problem.mdp, gamma, max_iterations=10_000).values
+    v_star = q_iteration(problem.mdp, gamma, max_iterations=10_000, dtype=dtype).values
     out = {}
     for update in UPDATES:
         result = problem.plan(
@@ -214,7 +320,8 @@ def maze_convergence(
             max_iterations=iterations,
             tol=0.0,
             record_every=record_every,
-            callback=lambda theta: value_error(problem, problem.features @ theta, v_star),
+            callback=lambda theta: value_error(problem, problem.features.to(theta.dtype) @ theta, v_star),
+            dtype=dtype,
         )
         history = torch.stack(result.history)
         recorded = list(range(record_every, iterations + 1, record_every))
@@ -234,10 +341,22 @@ def maze_init_sensitivity(
     sweep: str = "in_place",
     seed: int = 0,
     layout="empty",
+    bound: float = 1e8,
+    record_every: int = 500,
+    updates=UPDATES,
+    dtype: torch.dtype | None = None,
 ) -> list[dict]:
-    """Standard and averaging DP from theta_0 ~ U[0, scale] (deck 001, "Discussion empty maze (2)")."""
+    """Standard and averaging DP from theta_0 ~ U[0, scale] (deck 001, "Discussion empty maze (2)").
+
+    Per scale and update: how many of the ``draws`` converged and diverged (|theta| > ``bound``)
+    within ``max_iterations``, the first / median / last iteration of divergence (-1 when none
+    diverged), and ``growth_rate``, the median over diverged draws of d log max|theta| / d iteration
+    over the (up to) 5000 iterations before each crossed the bound (NaN when none diverged). The
+    draws are made in float32 whatever ``dtype``, so both precisions start from the same points.
+    At gamma = 1 standard DP's divergence from U[0, 10000] takes more than 20,000 iterations.
+    """
     problem = maze_problem(layout)
-    v_star = q_iteration(problem.mdp, gamma, max_iterations=10_000).values
+    v_star = q_iteration(problem.mdp, gamma, max_iterations=10_000, dtype=dtype).values
     generator = torch.Generator().manual_seed(seed)
     rows = []
     for scale in scales:
@@ -245,11 +364,20 @@ def maze_init_sensitivity(
             torch.rand((draws,) + (problem.features.shape[1], problem.mdp.num_actions), generator=generator)
             * scale
         )
-        for update in UPDATES:
+        for update in updates:
             result = problem.plan(
-                gamma, update, sweep=sweep, theta0=theta0, max_iterations=max_iterations, bound=1e8
+                gamma,
+                update,
+                sweep=sweep,
+                theta0=theta0,
+                max_iterations=max_iterations,
+                bound=bound,
+                dtype=dtype,
+                record_every=record_every,
+                callback=lambda theta: theta.abs().amax((-2, -1)),
             )
             values = result.values[:, problem.mdp.nonterminal]
+            at = result.diverged_at[result.diverged]
             rows.append(
                 {
                     "update": update,
@@ -259,18 +387,52 @@ def maze_init_sensitivity(
                     "diverged": int(result.diverged.sum()),
                     "error_median": float(value_error(problem, result.q, v_star).median()),
                     "spread_between_draws": float((values - values[:1]).abs().max()),
+                    "diverged_at_first": int(at.min()) if len(at) else -1,
+                    "diverged_at_median": int(at.median()) if len(at) else -1,
+                    "diverged_at_last": int(at.max()) if len(at) else -1,
+                    "growth_rate": _growth_before_divergence(result),
                 }
             )
     return rows
 
 
+def _growth_before_divergence(result: PlanningResult, window: int = 5000) -> float:
+    """Median d log max|theta| / d iteration over the ``window`` iterations before divergence."""
+    if not result.diverged.any():
+        return float("nan")
+    iterations = torch.tensor(result.history_iterations)
+    history = torch.stack(result.history).double()  # [records, draws]
+    rates = []
+    for member in torch.nonzero(result.diverged).squeeze(-1).tolist():
+        before = torch.nonzero(iterations < int(result.diverged_at[member])).squeeze(-1)
+        if len(before) < 2:
+            continue
+        last = int(before[-1])
+        first = int(before[iterations[before] >= iterations[last] - window][0])
+        if first == last:
+            continue
+        gain = history[last, member].log() - history[first, member].log()
+        rates.append(float(gain) / int(iterations[last] - iterations[first]))
+    return float(torch.tensor(rates).median()) if rates else float("nan")
+
+
 def wall_maze_steps(
-    gammas: torch.Tensor, *, max_steps: int = 1000, max_iterations: int = 20_000
+    gammas: torch.Tensor,
+    *,
+    max_steps: int = 1000,
+    max_iterations: int = 20_000,
+    dtype: torch.dtype | None = None,
 ) -> dict[str, torch.Tensor]:
-    """Total greedy steps to the goal from all starts in the wall maze (deck 001 figure)."""
+    """Total greedy steps to the goal from all starts in the wall maze (deck 001 figure).
+
+    The goal is at (38, 25); the optimum (shortest paths from all 2559 starts) is 100,741 steps.
+    Below gamma ~0.7 the greedy actions of the approximate Q often tie to within float32's
+    resolution, so the totals there depend on ``dtype`` (the lecture table uses float64).
+    """
     problem = maze_problem("wall")
-    out = {"optimal": greedy_steps_to_goal(problem.mdp, q_iteration(problem.mdp, 1.0).q, max_steps).sum(-1)}
+    optimum = q_iteration(problem.mdp, 1.0, dtype=dtype).q
+    out = {"optimal": greedy_steps_to_goal(problem.mdp, optimum, max_steps).sum(-1)}
     for update in UPDATES:
-        result = problem.plan(gammas, update, max_iterations=max_iterations)
+        result = problem.plan(gammas, update, max_iterations=max_iterations, dtype=dtype)
         out[update] = greedy_steps_to_goal(problem.mdp, result.q, max_steps).sum(-1)
     return out

@@ -1,9 +1,14 @@
 """Reproduce both lectures' results: prints tables, writes CSV tables and PNG figures.
 
-    python scripts/reproduce_lectures.py [--out results/lectures] [--quick]
+    python scripts/reproduce_lectures.py [--out results/lectures] [--quick] [--only SECTION,...]
 
 Deck 000: the cleaning robot (Q-iteration, Q-learning, SARSA). Deck 001: the averaging-bias
-example, the divergence example, and the 51 x 51 maze experiments with a two-tiling CMAC.
+example, the divergence example (and its exact threshold for the step size used), and the
+51 x 51 maze experiments with a two-tiling CMAC, planned in float64. Sections: cleaning_robot,
+averaging_bias, divergence, divergence_threshold, maze (error vs discount, convergence, wall
+maze, maze.png), init_sensitivity (gamma 0.5, 0.9), init_sensitivity_gamma1, and, only when
+named in --only, critical_scale (the initial scale where standard DP starts to diverge at
+gamma = 1; about 5 minutes).
 """
 
 from __future__ import annotations
@@ -20,6 +25,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rltorch import lectures  # noqa: E402
 from rltorch.envs import cleaning_robot_mdp  # noqa: E402
+
+DTYPE = torch.float64  # the maze tables and figures: float32 ties and floors change them (README)
+SECTIONS = (
+    "cleaning_robot",
+    "averaging_bias",
+    "divergence",
+    "divergence_threshold",
+    "maze",
+    "init_sensitivity",
+    "init_sensitivity_gamma1",
+)
+OPT_IN = ("critical_scale",)
 
 
 def write_csv(path: Path, header: list[str], rows: list[list]) -> None:
@@ -88,7 +105,11 @@ def averaging_bias(out: Path) -> None:
     section(
         "Averaging bias (deck 001): examples phi=0.5 -> 1, phi=1 -> 2",
         ["update", "theta", "deck"],
-        [["standard", values["standard"], "2"], ["averaging", values["averaging"], "5/3"]],
+        [
+            ["standard", values["standard"], "2"],
+            ["averaging (raw phi as weights, as the deck)", values["averaging"], "5/3"],
+            ["averaging with phi_bar = phi / sum phi = 1", values["averaging_normalized"], "-"],
+        ],
         out,
         "averaging_bias",
     )
@@ -102,14 +123,82 @@ def divergence(out: Path, quick: bool) -> None:
         num_steps=3000 if quick else 6000,
     )
     section(
-        "Divergence example (deck 001): online value iteration, diverges iff h > 1/(0.5 gamma - 0.25)",
-        ["gamma", "h", "threshold", "must diverge", "update", "diverged fraction", "median max|theta|"],
+        "Divergence example (deck 001): online value iteration, alpha 0.2; the deck's limit "
+        "1/(0.5 gamma - 0.25) and the exact threshold -log(1 - alpha) / log(1 + alpha (0.5 gamma - 0.25))",
         [
-            [r.gamma, r.h, r.threshold, r.h > r.threshold, r.update, r.diverged_fraction, r.max_abs_theta]
+            "gamma",
+            "h",
+            "deck's limit",
+            "exact threshold",
+            "must diverge (exact)",
+            "update",
+            "diverged fraction",
+            "median max|theta|",
+        ],
+        [
+            [
+                r.gamma,
+                r.h,
+                r.threshold,
+                r.exact_threshold,
+                r.h > r.exact_threshold,
+                r.update,
+                r.diverged_fraction,
+                r.max_abs_theta,
+            ]
             for r in rows
         ],
         out,
         "divergence",
+    )
+
+
+def divergence_threshold(out: Path, quick: bool) -> None:
+    runs, steps = (256, 2000) if quick else (1024, 2000)
+    rows = []
+    for gamma, alpha in ((0.9, 0.2), (1.0, 0.2), (0.8, 0.2), (0.9, 0.05), (0.9, 0.5), (0.7, 0.5)):
+        limit = lectures.divergence_threshold(gamma)
+        exact = lectures.divergence_threshold_exact(gamma, alpha)
+        rate = {
+            name: lectures.divergence_growth_rate(gamma, h, alpha=alpha, runs=runs, num_steps=steps)
+            for name, h in (("limit", limit), ("below", 0.98 * exact), ("above", 1.02 * exact))
+        }
+        low, high = rate["below"]["measured"], rate["above"]["measured"]
+        crossing = 0.98 * exact + 0.04 * exact * (-low) / (high - low)
+        rows.append(
+            [
+                gamma,
+                alpha,
+                limit,
+                limit + alpha,
+                exact,
+                crossing,
+                rate["limit"]["measured"],
+                rate["below"]["measured"],
+                rate["below"]["exact"],
+                rate["above"]["measured"],
+                rate["above"]["exact"],
+            ]
+        )
+    section(
+        "Divergence threshold vs step size: mean log(theta_T) / T of standard online value iteration "
+        f"({runs} runs x {steps} steps, theta_0 = 1) at the deck's limit and 2 % either side of the exact h*",
+        [
+            "gamma",
+            "alpha",
+            "deck's limit 1/c",
+            "E[theta] grows above 1/c + alpha",
+            "exact h*",
+            "measured h* (zero crossing)",
+            "rate at 1/c",
+            "rate at 0.98 h*",
+            "exact",
+            "rate at 1.02 h*",
+            "exact",
+        ],
+        rows,
+        out,
+        "divergence_threshold",
     )
 
 
@@ -119,9 +208,9 @@ def maze(out: Path, quick: bool) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    gammas = torch.linspace(0, 1, 21)
+    gammas = torch.linspace(0, 1, 21, dtype=DTYPE)
     started = time.perf_counter()
-    sweep = lectures.maze_discount_sweep(gammas)
+    sweep = lectures.maze_discount_sweep(gammas, dtype=DTYPE)
     elapsed = time.perf_counter() - started
     rows = [
         [
@@ -137,7 +226,7 @@ def maze(out: Path, quick: bool) -> None:
         for i, g in enumerate(gammas.tolist())
     ]
     section(
-        f"Empty maze: value-function error vs discount (in-place sweeps, {elapsed:.1f} s for both backups)",
+        f"Empty maze: value-function error vs discount (in-place sweeps, float64, {elapsed:.1f} s for both backups)",
         [
             "gamma",
             "standard mean|V-V*|",
@@ -154,7 +243,7 @@ def maze(out: Path, quick: bool) -> None:
     )
 
     iterations = 4000 if quick else 16000
-    convergence = lectures.maze_convergence(1.0, iterations=iterations, record_every=50)
+    convergence = lectures.maze_convergence(1.0, iterations=iterations, record_every=50, dtype=DTYPE)
     recorded = convergence["standard"][0]
     shown = {50, 100, 200, 400, 800, 1600, 3200, 6400, 12800, recorded[-1]}
     rows = [
@@ -163,18 +252,57 @@ def maze(out: Path, quick: bool) -> None:
         if it in shown
     ]
     section(
-        "Empty maze: error vs iterations, gamma = 1",
+        "Empty maze: error vs iterations, gamma = 1 (float64)",
         ["iteration", "standard mean|V-V*|", "averaging mean|V-V*|"],
         rows,
         out,
         "maze_convergence",
     )
 
+    steps = lectures.wall_maze_steps(gammas[1:], dtype=DTYPE)
+    rows = [
+        [float(g), int(steps["standard"][i]), int(steps["averaging"][i]), int(steps["optimal"])]
+        for i, g in enumerate(gammas[1:].tolist())
+    ]
+    section(
+        "Wall maze (goal at (38, 25)): total greedy steps from all 2559 starts (capped at 1000 per start, float64)",
+        ["gamma", "standard", "averaging", "optimal"],
+        rows,
+        out,
+        "wall_maze_steps",
+    )
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for update in ("averaging", "standard"):
+        axes[0].semilogy(gammas, sweep[update]["mae"].clamp_min(1e-8), marker="o", label=f"{update} DP")
+        its, errs = convergence[update]
+        axes[1].semilogy(its, errs.clamp_min(1e-16), label=f"{update} DP")
+        axes[2].plot(gammas[1:], steps[update], marker="o", label=f"{update} DP")
+    axes[2].axhline(int(steps["optimal"]), color="k", ls=":", label="optimal")
+    axes[0].set(xlabel="discount factor", ylabel="mean |V - V*|", title="Results in the empty maze")
+    axes[1].set(
+        xlabel="number of iterations",
+        ylabel="mean |V - V*|",
+        title="Convergence in the empty maze (gamma = 1, float64)",
+    )
+    axes[2].set(xlabel="discount factor", ylabel="total number of steps", title="Results in the wall maze")
+    for ax in axes:
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "maze.png", dpi=110)
+    plt.close(fig)
+
+
+def init_sensitivity(out: Path, quick: bool) -> None:
     sensitivity = []
     for gamma in (0.5, 0.9):
         for sweep_kind in ("in_place", "synchronous"):
             for row in lectures.maze_init_sensitivity(
-                gamma, draws=5 if quick else 10, max_iterations=2000 if quick else 5000, sweep=sweep_kind
+                gamma,
+                draws=5 if quick else 10,
+                max_iterations=2000 if quick else 5000,
+                sweep=sweep_kind,
+                dtype=DTYPE,
             ):
                 sensitivity.append(
                     [
@@ -190,7 +318,7 @@ def maze(out: Path, quick: bool) -> None:
                     ]
                 )
     section(
-        "Empty maze: random initial parameters theta_0 ~ U[0, scale]",
+        "Empty maze: random initial parameters theta_0 ~ U[0, scale] (float64)",
         [
             "gamma",
             "sweep",
@@ -207,38 +335,92 @@ def maze(out: Path, quick: bool) -> None:
         "maze_init_sensitivity",
     )
 
-    steps = lectures.wall_maze_steps(gammas[1:])
-    rows = [
-        [float(g), int(steps["standard"][i]), int(steps["averaging"][i]), int(steps["optimal"])]
-        for i, g in enumerate(gammas[1:].tolist())
+
+SENSITIVITY_HEADER = [
+    "goal",
+    "update",
+    "scale",
+    "draws",
+    "converged",
+    "diverged",
+    "first divergence",
+    "median divergence",
+    "last divergence",
+    "growth rate per iteration",
+    "median mean|V-V*|",
+    "max spread between draws",
+]
+
+
+def _sensitivity_rows(goal: str, rows: list[dict]) -> list[list]:
+    return [
+        [
+            goal,
+            r["update"],
+            r["scale"],
+            r["draws"],
+            r["converged"],
+            r["diverged"],
+            r["diverged_at_first"],
+            r["diverged_at_median"],
+            r["diverged_at_last"],
+            r["growth_rate"],
+            r["error_median"],
+            r["spread_between_draws"],
+        ]
+        for r in rows
     ]
+
+
+def init_sensitivity_gamma1(out: Path, quick: bool) -> None:
+    draws, iterations = (3, 25_000) if quick else (10, 30_000)
+    rows = _sensitivity_rows(
+        "corner (50, 50)",
+        lectures.maze_init_sensitivity(1.0, draws=draws, max_iterations=iterations, dtype=DTYPE),
+    )
+    rows += _sensitivity_rows(
+        "centre (25, 25)",
+        lectures.maze_init_sensitivity(
+            1.0,
+            (10000.0,),
+            draws=draws,
+            max_iterations=iterations,
+            layout=lectures.centre_goal_layout(),
+            updates=("standard",),
+            dtype=DTYPE,
+        ),
+    )
     section(
-        "Wall maze: total greedy steps from all starts (capped at 1000 per start)",
-        ["gamma", "standard", "averaging", "optimal"],
+        f"Empty maze, gamma = 1: theta_0 ~ U[0, scale], in-place sweeps, {iterations} iterations, "
+        "divergence when |theta| > 1e8 (float64)",
+        SENSITIVITY_HEADER,
         rows,
         out,
-        "wall_maze_steps",
+        "maze_init_sensitivity_gamma1",
     )
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    for update in ("averaging", "standard"):
-        axes[0].semilogy(gammas, sweep[update]["mae"].clamp_min(1e-8), marker="o", label=f"{update} DP")
-        its, errs = convergence[update]
-        axes[1].semilogy(its, errs.clamp_min(1e-8), label=f"{update} DP")
-        axes[2].plot(gammas[1:], steps[update], marker="o", label=f"{update} DP")
-    axes[2].axhline(int(steps["optimal"]), color="k", ls=":", label="optimal")
-    axes[0].set(xlabel="discount factor", ylabel="mean |V - V*|", title="Results in the empty maze")
-    axes[1].set(
-        xlabel="number of iterations",
-        ylabel="mean |V - V*|",
-        title="Convergence in the empty maze (gamma = 1)",
+
+def critical_scale(out: Path, quick: bool) -> None:
+    draws = 5 if quick else 10
+    rows = _sensitivity_rows(
+        "corner (50, 50)",
+        lectures.maze_init_sensitivity(
+            1.0,
+            (3000.0, 3250.0, 3500.0, 4000.0),
+            draws=draws,
+            max_iterations=40_000,
+            updates=("standard",),
+            dtype=DTYPE,
+        ),
     )
-    axes[2].set(xlabel="discount factor", ylabel="total number of steps", title="Results in the wall maze")
-    for ax in axes:
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "maze.png", dpi=110)
-    plt.close(fig)
+    section(
+        "Empty maze, gamma = 1: the initial scale at which standard DP starts to diverge "
+        "(40,000 in-place iterations, float64)",
+        SENSITIVITY_HEADER,
+        rows,
+        out,
+        "maze_critical_scale",
+    )
 
 
 def main() -> None:
@@ -246,18 +428,30 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--out", type=Path, default=Path("results/lectures"))
-    parser.add_argument("--quick", action="store_true", help="fewer steps and draws (about a minute)")
+    parser.add_argument("--quick", action="store_true", help="fewer steps and draws")
+    parser.add_argument(
+        "--only",
+        default=",".join(SECTIONS),
+        help=f"comma-separated sections, of {', '.join(SECTIONS + OPT_IN)} (default: all but {', '.join(OPT_IN)})",
+    )
     args = parser.parse_args()
+    only = [name.strip() for name in args.only.split(",") if name.strip()]
+    unknown = sorted(set(only) - set(SECTIONS + OPT_IN))
+    if unknown:
+        parser.error(f"unknown sections {unknown}; known: {', '.join(SECTIONS + OPT_IN)}")
     torch.set_num_threads(1)
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     print(f"# rltorch: the lectures' results\n\ncommand: python {' '.join(sys.argv)}")
-    cleaning_robot(out, args.quick)
-    averaging_bias(out)
-    divergence(out, args.quick)
-    maze(out, args.quick)
-    print(f"\nwrote CSV tables and maze.png to {out} in {time.perf_counter() - started:.0f} s")
+    for name in SECTIONS + OPT_IN:
+        if name in only:
+            if name == "averaging_bias":
+                averaging_bias(out)
+            else:
+                globals()[name](out, args.quick)
+    figure = " and maze.png" if "maze" in only else ""
+    print(f"\nwrote CSV tables{figure} to {out} in {time.perf_counter() - started:.0f} s")
 
 
 if __name__ == "__main__":

@@ -5,6 +5,8 @@ import torch
 
 from rltorch import lectures
 from rltorch.envs import cleaning_robot_mdp, divergence_threshold
+from rltorch.envs.maze import layout_grid
+from rltorch.planning import q_iteration
 
 Q_STAR = torch.tensor([[0.0, 0.0], [1.0, 0.625], [0.5, 1.25], [0.625, 2.5], [1.25, 5.0], [0.0, 0.0]])
 
@@ -45,16 +47,18 @@ def test_sarsa_learns_the_optimal_greedy_policy_and_an_on_policy_q():
 def test_averaging_bias_example_standard_two_averaging_five_thirds():
     values = lectures.averaging_bias_example()
     assert values["standard"] == pytest.approx(2.0, abs=1e-6)
-    assert values["averaging"] == pytest.approx(5 / 3, abs=1e-6)
+    assert values["averaging"] == pytest.approx(5 / 3, abs=1e-6)  # the deck's number: raw phi as weights
+    assert values["averaging_normalized"] == pytest.approx(1.5, abs=1e-6)  # phi_bar = 1: the plain mean
     fixed_point = (1 - 5 / 3) * 0.5 + (2 - 5 / 3) * 1
     assert fixed_point == pytest.approx(0.0)
 
 
 @pytest.mark.parametrize("gamma, h", [(0.9, 10.0), (0.9, 2.5), (0.6, 10.0), (0.8, 10.0), (1.0, 3.0)])
-def test_divergence_happens_exactly_where_the_deck_says(gamma, h):
+def test_divergence_far_from_the_threshold(gamma, h):
     rows = lectures.divergence_experiment(gammas=(gamma,), hs=(h,), runs=32, num_steps=3000)
     by_update = {row.update: row for row in rows}
-    must_diverge = h > divergence_threshold(gamma)
+    must_diverge = h > lectures.divergence_threshold_exact(gamma, 0.2)
+    assert must_diverge == (h > divergence_threshold(gamma))  # these cells are far from both
     if must_diverge:
         assert by_update["standard"].diverged_fraction >= 0.9
     else:
@@ -68,6 +72,30 @@ def test_divergence_threshold_formula():
     assert divergence_threshold(0.9) == pytest.approx(5.0)
     assert divergence_threshold(0.6) == pytest.approx(20.0)
     assert divergence_threshold(0.5) == float("inf")
+    exact = lectures.divergence_threshold_exact
+    assert exact(0.9, 0.2) == pytest.approx(5.6894, abs=1e-4)  # log(1 / 0.8) / log(1.04)
+    assert exact(1.0, 0.2) == pytest.approx(4.5735, abs=1e-4)
+    assert exact(0.9, 1e-6) == pytest.approx(divergence_threshold(0.9), rel=1e-5)  # the deck's limit
+    for gamma in (0.6, 0.8, 0.9, 1.0):
+        for alpha in (0.05, 0.2, 0.5):
+            assert exact(gamma, alpha) > divergence_threshold(gamma) + alpha  # above the mean's threshold too
+    assert exact(0.5, 0.2) == float("inf")
+
+
+@pytest.mark.parametrize("gamma, alpha", [(0.9, 0.2), (1.0, 0.2), (0.9, 0.5)])
+def test_divergence_on_both_sides_of_the_exact_threshold(gamma, alpha):
+    """2 % below h* log theta decays in the mean over runs, 2 % above it grows, at the exact rate.
+
+    The point below lies above the deck's 1 / (0.5 gamma - 0.25), which calls it divergent.
+    """
+    threshold = lectures.divergence_threshold_exact(gamma, alpha)
+    below, above = 0.98 * threshold, 1.02 * threshold
+    assert divergence_threshold(gamma) + alpha < below
+    for h, sign in ((below, -1), (above, 1)):
+        rate = lectures.divergence_growth_rate(gamma, h, alpha=alpha, runs=512, num_steps=2000)
+        assert sign * rate["exact"] > 0 and sign * rate["measured"] > 0
+        assert rate["measured"] == pytest.approx(rate["exact"], rel=0.35)
+        assert rate["hit_bound"] == 0.0
 
 
 def test_maze_discount_sweep_matches_the_deck():
@@ -79,6 +107,7 @@ def test_maze_discount_sweep_matches_the_deck():
     assert averaging["mae"][-1] > 100.0  # averaging: a large error
     assert (averaging["mae"][1:4] < standard["mae"][1:4]).all()  # in between: averaging slightly better
     assert (averaging["mae"][1:4] > 0.5 * standard["mae"][1:4]).all()
+    assert (standard["mse"][1:4] < averaging["mse"][1:4]).all()  # the squared error orders them the other way
     assert not standard["diverged"].any() and not averaging["diverged"].any()
 
 
@@ -93,6 +122,22 @@ def test_wall_maze_greedy_policies_reach_the_goal():
     steps = lectures.wall_maze_steps(torch.tensor([0.9]))
     problem = lectures.maze_problem("wall")
     starts = int(problem.mdp.nonterminal.sum())
-    assert int(steps["optimal"]) < 1000 * starts
+    assert layout_grid("wall")[1] == (38, 25) and starts == 2559
+    assert int(steps["optimal"]) == 100_741
     for update in ("standard", "averaging"):
         assert int(steps["optimal"]) <= int(steps[update][0]) <= 1000 * starts
+
+
+def test_planners_run_in_float64_below_float32_resolution():
+    optimum = q_iteration(cleaning_robot_mdp(), 0.5, dtype=torch.float64)
+    assert optimum.q.dtype == torch.float64
+    torch.testing.assert_close(optimum.q, Q_STAR.double())
+    problem = lectures.maze_problem("empty")
+    v_star = q_iteration(problem.mdp, 1.0, max_iterations=10_000, dtype=torch.float64).values
+    errors = {}
+    for dtype in (torch.float32, torch.float64):
+        result = problem.plan(1.0, "standard", tol=0.0, max_iterations=3200, dtype=dtype)
+        assert result.theta.dtype == dtype and result.q.dtype == dtype
+        errors[dtype] = float(lectures.value_error(problem, result.q.double(), v_star))
+    assert errors[torch.float32] > 1e-5  # float32's floor for values ~ -100
+    assert errors[torch.float64] < 1e-6

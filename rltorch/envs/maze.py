@@ -6,7 +6,8 @@ numbered row by row; ``cells[s] = (x, y)``, the observation a CMAC reads. Layout
 
 - ``empty``: no walls, goal in the top-right corner (50, 50);
 - ``wall``: a vertical wall at x = 25 from y = 0 up to y = 40 (a gap of 10 cells at the top,
-  y = 41..50), goal at (37, 25) on the right side of the wall.
+  y = 41..50), goal at (38, 25), the centre of the right side (x = 26..50) of the wall; 2559
+  starts, 100,741 steps in total on shortest paths.
 
 A custom layout is a list of equal-length strings: ``#`` wall, ``G`` the goal, ``.`` free; the
 first string is the top row (largest y).

@@ -4,10 +4,16 @@ All routines are batched: ``gamma`` may be a tensor of discounts and ``theta0`` 
 batch dimensions, so a whole discount sweep (or many random initialisations) runs as one tensor
 program. Every run reports, per batch member, whether it converged, whether it diverged (a
 non-finite parameter or one beyond ``bound``) and at which iteration, never raising.
+
+``dtype`` (default: that of the initial parameters, else torch's default, float32) is the
+precision of the computation: the model's probabilities and rewards, the features, the discounts
+and the parameters are cast to it. float64 matters where results hinge on ties or on errors below float32's resolution (greedy
+steps in the wall maze at small discounts, the gamma = 1 convergence curve below ~1e-5).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -44,8 +50,18 @@ class PlanningResult:
         return self.q.argmax(-1)
 
 
-def _discounts(gamma) -> torch.Tensor:
-    gamma = torch.as_tensor(gamma, dtype=torch.get_default_dtype())
+def _dtype(dtype, start: torch.Tensor | None = None) -> torch.dtype:
+    """``dtype``, else the floating dtype of the initial parameters ``start``, else torch's default."""
+    if dtype is None:
+        floating = start is not None and torch.is_tensor(start) and start.is_floating_point()
+        dtype = start.dtype if floating else torch.get_default_dtype()
+    if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
+        raise ConfigError(f"dtype must be a floating-point torch.dtype, got {dtype!r}")
+    return dtype
+
+
+def _discounts(gamma, dtype=None) -> torch.Tensor:
+    gamma = torch.as_tensor(gamma, dtype=_dtype(dtype))
     for value in gamma.reshape(-1).tolist():
         check_discount(value)
     return gamma
@@ -109,16 +125,20 @@ def q_iteration(
     max_iterations: int = 100_000,
     q0: torch.Tensor | None = None,
     bound: float = 1e12,
+    dtype: torch.dtype | None = None,
 ) -> PlanningResult:
     """Q_{l+1}(x, u) = sum_x' P(x, u, x') (R(x, u, x') + gamma max_u' Q_l(x', u')).
 
     Deck 000 slide 22 (Q-iteration) and deck 001 (value iteration, stochastic transitions), for
     all (x, u) at once and for a batch of discounts. Stops when max |Q_{l+1} - Q_l| <= tol.
+    ``dtype`` (default: that of ``q0``, else torch's default) is the precision of Q.
     """
-    gamma = _discounts(gamma)
+    dtype = _dtype(dtype, q0)
+    gamma = _discounts(gamma, dtype)
     _check_budget(tol, max_iterations, bound)
     shape = gamma.shape + (mdp.num_states, mdp.num_actions)
-    q = torch.zeros(shape) if q0 is None else q0.expand(shape).clone()
+    q = torch.zeros(shape, dtype=dtype) if q0 is None else q0.to(dtype).expand(shape).clone()
+    mdp = _cast_model(mdp, dtype)
     monitor = _Monitor(gamma.shape, tol, bound)
     for iteration in range(1, int(max_iterations) + 1):
         q = monitor.step(q, mdp.backup(q.max(-1).values, gamma), iteration, (-2, -1))
@@ -128,6 +148,13 @@ def q_iteration(
 
 
 value_iteration = q_iteration
+
+
+def _cast_model(mdp: FiniteMDP, dtype: torch.dtype) -> FiniteMDP:
+    """The same model with probabilities and rewards in ``dtype`` (itself if they already are)."""
+    if mdp.prob.dtype == dtype and mdp.reward.dtype == dtype:
+        return mdp
+    return dataclasses.replace(mdp, prob=mdp.prob.to(dtype), reward=mdp.reward.to(dtype))
 
 
 class _SampleModel:
@@ -191,6 +218,7 @@ def sample_based_q_iteration(
     bound: float = 1e8,
     callback: Callable[[torch.Tensor], torch.Tensor] | None = None,
     record_every: int = 0,
+    dtype: torch.dtype | None = None,
 ) -> PlanningResult:
     """Sample-based Q-value iteration with a linear approximator Q(s, a) = phi(s)^T theta_a.
 
@@ -214,12 +242,14 @@ def sample_based_q_iteration(
     tiling and -c on the y tiling); members that converged or diverged drop out of the
     computation.
     ``callback(theta)`` -> metric [batch] is recorded every ``record_every`` iterations and at
-    the end.
+    the end. ``dtype`` (default: that of ``theta0``, else torch's default) is the precision of
+    the whole computation.
     """
     check_choice(update, "update", ("averaging", "standard"))
     check_choice(sweep, "sweep", SWEEPS)
     _check_budget(tol, max_iterations, bound)
-    gamma = _discounts(gamma)
+    dtype = _dtype(dtype, theta0)
+    gamma = _discounts(gamma, dtype)
     if features.ndim != 2 or features.shape[0] != mdp.num_states:
         raise ConfigError(
             f"features must be phi(s) for every state, shape [{mdp.num_states}, N], got {tuple(features.shape)}"
@@ -239,14 +269,15 @@ def sample_based_q_iteration(
         groups = [torch.arange(num_features)]
     elif groups is None:
         groups = [torch.tensor([i]) for i in range(num_features)]
-    features = features.to(torch.get_default_dtype())
+    features = features.to(dtype)
+    mdp = _cast_model(mdp, dtype)
     model = _SampleModel(mdp, features, sample_states, groups)
     batch = int(torch.Size(batch_shape).numel())
     gamma_flat = gamma.expand(batch_shape).reshape(batch)
     theta = (
-        torch.zeros(batch_shape + (num_features, num_actions))
+        torch.zeros(batch_shape + (num_features, num_actions), dtype=dtype)
         if theta0 is None
-        else theta0.expand(batch_shape + (num_features, num_actions))
+        else theta0.to(dtype).expand(batch_shape + (num_features, num_actions))
     )
     theta = theta.reshape(batch, num_features, num_actions).permute(1, 2, 0).contiguous()
 
