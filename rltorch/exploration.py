@@ -14,9 +14,8 @@ from dataclasses import dataclass
 
 import torch
 
+from rltorch.choices import SCHEDULES
 from rltorch.errors import ConfigError, check_choice, check_positive, check_probability
-
-SCHEDULES = ("constant", "linear", "exponential", "glie")
 
 
 @dataclass(frozen=True)

@@ -556,6 +556,7 @@ def test_every_numeric_key_of_every_schema_has_a_value_rule():
         config.CheckpointConfig,
         config.EvalConfig,
         config.TrainConfig,
+        config.HERConfig,
         config.Config,
         *config.ALGORITHM_SCHEMAS.values(),
         *config.APPROXIMATOR_SCHEMAS.values(),
@@ -564,6 +565,28 @@ def test_every_numeric_key_of_every_schema_has_a_value_rule():
         {name for schema in schemas for name in config.numeric_fields(schema)} - set(config.VALUE_RULES)
     )
     assert not missing, f"add a rule to VALUE_RULES for {missing}"
+    text = {name for schema in schemas for name in config.text_fields(schema)}
+    unruled = sorted(text - set(config.CHOICE_RULES) - set(config.FREE_TEXT))
+    assert not unruled, f"add the allowed values of {unruled} to CHOICE_RULES (rltorch.choices)"
+    assert {"loss", "actor_rule", "strategy", "schedule", "optimizer"} <= text
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("algo=actor_critic_replay algo.loss=sac", r"algo.loss='sac' is not one of \['ddpg', 'td3'\]"),
+        ("algo=cacla algo.actor_rule=ppo", r"algo.actor_rule='ppo' is not one of"),
+        ("algo.exploration.schedule=cosine", r"algo.exploration.schedule='cosine' is not one of"),
+        ("algo.optimizer=rmsprop", r"algo.optimizer='rmsprop' is not one of \['adam', 'sgd'\]"),
+        ("approximator.activation=gelu", r"approximator.activation='gelu' is not one of"),
+        ("experiment=fetch_reach algo.her.strategy=later", r"algo.her.strategy='later' is not one of"),
+    ],
+)
+def test_a_bad_choice_is_refused_before_anything_is_built(tmp_path, override, message):
+    cfg = compose_config(["logger=quiet", *override.split()])
+    with pytest.raises(ConfigError, match=message):
+        train(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 def test_resume_of_a_missing_or_foreign_directory_is_refused(tmp_path):

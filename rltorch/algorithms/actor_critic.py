@@ -13,11 +13,11 @@ import torch
 from tensordict import TensorDictBase
 
 from rltorch.algorithms.base import Algorithm, optimizer_step
+from rltorch.choices import ACTOR_RULES, ESTIMATORS, OPTIMIZERS, UPDATES
 from rltorch.errors import check_choice, check_positive
 from rltorch.exploration import EpsilonSchedule
-from rltorch.objectives.actor_critic import ACTOR_RULES, ESTIMATORS, ActorCriticLoss
-from rltorch.objectives.functional import UPDATES
-from rltorch.training.builders import OPTIMIZERS, build_actor, build_state_value, make_optimizer
+from rltorch.objectives.actor_critic import ActorCriticLoss
+from rltorch.training.builders import build_actor, build_state_value, make_optimizer
 from rltorch.training.exploration import GaussianExploration
 
 

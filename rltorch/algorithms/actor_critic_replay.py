@@ -19,6 +19,7 @@ from tensordict import TensorDictBase
 
 from rltorch.algorithms.actor_critic import build_gaussian_exploration
 from rltorch.algorithms.base import Algorithm, optimizer_step
+from rltorch.choices import REPLAY_LOSSES
 from rltorch.errors import ConfigError, check_choice, check_nonnegative, check_positive
 from rltorch.objectives.deterministic import DeterministicActorCriticLoss
 from rltorch.training.builders import (
@@ -28,7 +29,7 @@ from rltorch.training.builders import (
     make_optimizer,
 )
 
-LOSSES = ("ddpg", "td3")
+LOSSES = REPLAY_LOSSES
 
 
 class ReplayActorCritic(Algorithm):

@@ -17,11 +17,10 @@ from torchrl.modules import QValueModule
 from torchrl.objectives import HardUpdate
 
 from rltorch.algorithms.base import Algorithm, optimizer_step
+from rltorch.choices import LOSS_FUNCTIONS, REDUCTIONS, TARGET_UPDATES, TARGETS, TRUNK_MODES, UPDATES
 from rltorch.errors import ConfigError, check_choice, check_positive
 from rltorch.exploration import EpsilonSchedule
 from rltorch.objectives import ApproxQLoss
-from rltorch.objectives.approx_q import LOSS_FUNCTIONS, REDUCTIONS, TRUNK_MODES
-from rltorch.objectives.functional import TARGETS, UPDATES
 from rltorch.objectives.updaters import ForeachSoftUpdate
 from rltorch.training.builders import (
     OPTIMIZERS,
@@ -31,8 +30,6 @@ from rltorch.training.builders import (
     make_optimizer,
 )
 from rltorch.training.exploration import EpsilonGreedy
-
-TARGET_UPDATES = ("hard", "soft", "none")
 
 
 def build_loss(cfg_algo, value_network) -> ApproxQLoss:

@@ -15,6 +15,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from rltorch.choices import ACTIVATIONS as ACTIVATION_NAMES
+from rltorch.choices import OUTPUTS
 from rltorch.errors import ConfigError, check_choice, check_last_dim, check_positive
 
 
@@ -321,8 +323,7 @@ class OnInput(WrappedFeatures):
         return self.base(self.transform(x))
 
 
-ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "softplus": nn.Softplus}
-OUTPUTS = ("relu", "tanh", "elu", "softplus", "softmax", "normalized_relu")
+ACTIVATIONS = dict(zip(ACTIVATION_NAMES, (nn.ReLU, nn.Tanh, nn.ELU, nn.Softplus), strict=True))
 
 
 class MLPFeatures(FeatureMap):

@@ -14,9 +14,8 @@ import torch
 from torch import nn
 
 from rltorch.approximators.features import FeatureMap
+from rltorch.choices import INITS, SQUASHES
 from rltorch.errors import ConfigError, check_action_index, check_choice
-
-INITS = ("zeros", "uniform", "normal")
 
 
 class LinearHead(nn.Module):
@@ -99,9 +98,6 @@ class LinearV(LinearHead):
 
     def __init__(self, features: FeatureMap, **kwargs):
         super().__init__(features, 1, **kwargs)
-
-
-SQUASHES = ("clip", "tanh")
 
 
 class LinearPolicy(LinearHead):

@@ -20,12 +20,13 @@ from tensordict.nn import TensorDictModule
 
 from rltorch.approximators.features import FeatureMap
 from rltorch.approximators.heads import LinearQ
+from rltorch.choices import UPDATES
 from rltorch.envs.finite import FiniteMDPEnv
 from rltorch.errors import ConfigError, check_choice, check_discount, check_positive
 from rltorch.exploration import EpsilonSchedule, epsilon_greedy
 from rltorch.mdp import FiniteMDP
 from rltorch.objectives.approx_q import ApproxQLoss
-from rltorch.objectives.functional import UPDATES, averaging_loss, standard_loss
+from rltorch.objectives.functional import averaging_loss, standard_loss
 
 AGENT_SEED_OFFSET = 7_919_011
 """The agent's generator must not replay the env's stream: equal seeds correlate exploration with starts."""

@@ -35,11 +35,9 @@ from torchrl.objectives.common import LossModule
 from torchrl.objectives.value.functional import vec_td_lambda_return_estimate
 
 from rltorch.approximators.heads import LinearPolicy, LinearV
+from rltorch.choices import ACTOR_RULES, ESTIMATORS, UPDATES
 from rltorch.errors import ConfigError, check_choice, check_discount, check_positive, check_probability
-from rltorch.objectives.functional import UPDATES, averaging_loss, standard_loss, td_target
-
-ACTOR_RULES = ("deck", "cacla", "cacla_var")
-ESTIMATORS = ("td0", "td_lambda")
+from rltorch.objectives.functional import averaging_loss, standard_loss, td_target
 
 
 class ActorCriticLoss(LossModule):

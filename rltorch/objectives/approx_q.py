@@ -30,19 +30,14 @@ from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
 from rltorch.approximators.heads import LinearQ
+from rltorch.choices import LOSS_FUNCTIONS, REDUCTIONS, TARGETS, TRUNK_MODES, UPDATES
 from rltorch.errors import ConfigError, check_choice, check_discount
 from rltorch.objectives.functional import (
-    TARGETS,
-    UPDATES,
     averaging_loss,
     bootstrap_value,
     standard_loss,
     td_target,
 )
-
-TRUNK_MODES = ("frozen", "averaging", "standard")
-LOSS_FUNCTIONS = ("l2", "smooth_l1")
-REDUCTIONS = ("mean", "sum", "per_parameter")
 
 
 class ApproxQLoss(LossModule):

@@ -14,10 +14,8 @@ from __future__ import annotations
 
 import torch
 
+from rltorch.choices import TARGETS
 from rltorch.errors import check_choice
-
-UPDATES = ("standard", "averaging")
-TARGETS = ("q_learning", "sarsa", "expected_sarsa")
 
 
 def standard_loss(q_taken: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

@@ -37,6 +37,7 @@ from rltorch.approximators import (
     TileCoding,
 )
 from rltorch.approximators.normalizer import RunningNorm
+from rltorch.choices import AVERAGING_OUTPUTS, HER_STRATEGIES, OPTIMIZERS, SAMPLERS
 from rltorch.envs import ENVIRONMENTS, FETCH_TASKS, make_env
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
 from rltorch.errors import ConfigError, check_choice, check_positive
@@ -450,7 +451,7 @@ def _mlp(cfg, space):
 
 
 def _averaging_mlp(cfg, space):
-    check_choice(cfg.output, "approximator.output", ("softmax", "normalized_relu"))
+    check_choice(cfg.output, "approximator.output", AVERAGING_OUTPUTS)
     return _mlp_trunk(cfg, space, output=cfg.output, temperature=cfg.temperature)
 
 
@@ -553,10 +554,6 @@ def build_actor(cfg_approximator, info: EnvInfo, *, squash: str = "clip") -> Ten
     return TensorModule(head, in_keys=[in_key], out_keys=["action"])
 
 
-OPTIMIZERS = ("adam", "sgd")
-SAMPLERS = ("uniform", "prioritized")
-
-
 def make_optimizer(name: str, parameters, lr: float, key: str = "algo.optimizer") -> torch.optim.Optimizer:
     """Adam, or plain SGD (the decks' gradient step), at learning rate ``lr``."""
     check_choice(name, key, OPTIMIZERS)
@@ -593,9 +590,6 @@ class HeadTrunkOptimizer:
     def load_state_dict(self, state: dict) -> None:
         for optimizer, optimizer_state in zip(self.optimizers, state["optimizers"], strict=True):
             optimizer.load_state_dict(optimizer_state)
-
-
-HER_STRATEGIES = ("future", "final", "episode", "random")
 
 
 def build_replay_buffer(

@@ -418,6 +418,33 @@ VALUE_RULES: dict[str, tuple] = {
 }
 
 
+# Every str key of every schema is either a choice, checked against its tuple in rltorch.choices,
+# or free text (names of registered things are checked where they are looked up, listing them).
+from rltorch import choices as _choices  # noqa: E402
+
+CHOICE_RULES: dict[str, tuple[str, ...]] = {
+    "update": _choices.UPDATES,
+    "target": _choices.TARGETS,
+    "trunk": _choices.TRUNK_MODES,
+    "loss_function": _choices.LOSS_FUNCTIONS,
+    "reduction": _choices.REDUCTIONS,
+    "target_update": _choices.TARGET_UPDATES,
+    "optimizer": _choices.OPTIMIZERS,
+    "head_optimizer": _choices.OPTIMIZERS,
+    "sampler": _choices.SAMPLERS,
+    "strategy": _choices.HER_STRATEGIES,
+    "actor_rule": _choices.ACTOR_RULES,
+    "estimator": _choices.ESTIMATORS,
+    "loss": _choices.REPLAY_LOSSES,
+    "schedule": _choices.SCHEDULES,
+    "activation": _choices.ACTIVATIONS,
+    "output": _choices.AVERAGING_OUTPUTS,
+    "init": _choices.INITS,
+    "actor_squash": _choices.SQUASHES,
+}
+FREE_TEXT = ("name", "experiment", "device", "resume")  # looked up (and listed) where they are used
+
+
 def _describe(rule: tuple) -> str:
     low, high, low_open, high_open = rule
     if low is None and high is None:
@@ -441,6 +468,13 @@ def _check_value(key: str, value, rule: tuple) -> None:
         raise ConfigError(f"{key} must be {_describe(rule)}, got {value!r}")
 
 
+def text_fields(schema: type) -> list[str]:
+    """Names of a schema's str fields (what CHOICE_RULES or FREE_TEXT must cover)."""
+    import dataclasses
+
+    return [f.name for f in dataclasses.fields(schema) if str(f.type).replace(" | None", "") == "str"]
+
+
 def numeric_fields(schema: type) -> list[str]:
     """Names of a schema's int / float / list-of-int fields (what VALUE_RULES must cover)."""
     import dataclasses
@@ -454,11 +488,14 @@ def numeric_fields(schema: type) -> list[str]:
 
 
 def validate_values(cfg) -> None:
-    """Checks every numeric value of a composed config against :data:`VALUE_RULES`; the first bad
-    one is a ConfigError naming its key and what is allowed (``algo.lr must be > 0, got inf``)."""
+    """Checks every numeric value of a composed config against :data:`VALUE_RULES` and every choice
+    against :data:`CHOICE_RULES`; the first bad one is a ConfigError naming its key and what is
+    allowed (``algo.lr must be > 0, got inf``, ``algo.loss='sac' is not one of ['ddpg', 'td3']``)."""
     import dataclasses
 
     from omegaconf import DictConfig, OmegaConf
+
+    from rltorch.errors import ConfigError
 
     def visit(node, prefix: str) -> None:
         schema = OmegaConf.get_type(node)
@@ -471,6 +508,10 @@ def validate_values(cfg) -> None:
             rule = VALUE_RULES.get(name, _ANY)
             for item in value if OmegaConf.is_list(value) else [value]:
                 _check_value(f"{prefix}{name}", item, rule)
+        for name in text_fields(schema):
+            value = node.get(name)
+            if value is not None and name in CHOICE_RULES and value not in CHOICE_RULES[name]:
+                raise ConfigError(f"{prefix}{name}={value!r} is not one of {list(CHOICE_RULES[name])}")
         for name in node:
             child = node.get(name)
             if isinstance(child, DictConfig):

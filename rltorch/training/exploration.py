@@ -14,8 +14,9 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from rltorch.choices import SCHEDULES
 from rltorch.errors import ConfigError
-from rltorch.exploration import SCHEDULES, EpsilonSchedule
+from rltorch.exploration import EpsilonSchedule
 
 __all__ = ["SCHEDULES", "EpsilonGreedy", "GaussianExploration"]
 

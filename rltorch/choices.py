@@ -1,0 +1,26 @@
+"""The allowed values of every choice in the library, in one torch-free place.
+
+The modules that implement a choice import its tuple from here, and the training app's config
+check (``rltorch.training.config.CHOICE_RULES``) refuses any other value before anything is built.
+"""
+
+from __future__ import annotations
+
+UPDATES = ("standard", "averaging")  # the gradient rule (deck 000 slide 41) or deck 001's averaging rule
+TARGETS = ("q_learning", "sarsa", "expected_sarsa")
+TRUNK_MODES = ("frozen", "averaging", "standard")
+LOSS_FUNCTIONS = ("l2", "smooth_l1")
+REDUCTIONS = ("mean", "sum", "per_parameter")
+TARGET_UPDATES = ("hard", "soft", "none")
+OPTIMIZERS = ("adam", "sgd")
+SAMPLERS = ("uniform", "prioritized")
+HER_STRATEGIES = ("future", "final", "episode", "random")
+ACTOR_RULES = ("deck", "cacla", "cacla_var")
+ESTIMATORS = ("td0", "td_lambda")
+REPLAY_LOSSES = ("ddpg", "td3")
+SCHEDULES = ("constant", "linear", "exponential", "glie")
+ACTIVATIONS = ("relu", "tanh", "elu", "softplus")
+OUTPUTS = (*ACTIVATIONS, "softmax", "normalized_relu")
+AVERAGING_OUTPUTS = ("softmax", "normalized_relu")
+INITS = ("zeros", "uniform", "normal")
+SQUASHES = ("clip", "tanh")
