@@ -268,6 +268,18 @@ class TrainConfig:
 
 
 @dataclass
+class CollectorConfig:
+    """Where the env copies are stepped (TorchRL collectors)."""
+
+    backend: str = "local"  # local (Collector, this process) | async (AsyncCollector: one worker process collects the next batch while this one learns) | ray (RayCollector)
+    num_workers: int = 1  # ray: collector actors (each steps env.num_envs / num_workers copies)
+    ray_address: str | None = None  # ray: an existing cluster ("auto" or "ray://<head>:10001"); null starts a local Ray
+    ray_num_cpus: int | None = None  # ray: CPUs of the local Ray started when ray_address is null; null = all
+    cpus_per_worker: float = 1.0  # ray: CPUs requested by each collector actor
+    memory_per_worker: int = 2_000_000_000  # ray: bytes of memory requested by each collector actor
+
+
+@dataclass
 class Config:
     experiment: str = "default"  # the preset's name, recorded in summary.json
     seed: int = 0  # seeds torch, the envs and the evaluation
@@ -280,6 +292,7 @@ class Config:
     logger: LoggerConfig = MISSING
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    collector: CollectorConfig = field(default_factory=CollectorConfig)
 
 
 ALGORITHM_SCHEMAS: dict[str, type] = {
@@ -407,6 +420,10 @@ VALUE_RULES: dict[str, tuple] = {
     "stop_return": _ANY,
     "stop_success_rate": _UNIT,
     "time_limit_s": _POSITIVE,
+    "num_workers": _AT_LEAST_1,
+    "ray_num_cpus": _AT_LEAST_1,
+    "cpus_per_worker": _POSITIVE,
+    "memory_per_worker": _AT_LEAST_1,
     "ratio": _UNIT,
     "action_l2": _AT_LEAST_0,
     "target_low": _ANY,
@@ -441,8 +458,9 @@ CHOICE_RULES: dict[str, tuple[str, ...]] = {
     "output": _choices.AVERAGING_OUTPUTS,
     "init": _choices.INITS,
     "actor_squash": _choices.SQUASHES,
+    "backend": _choices.COLLECTOR_BACKENDS,
 }
-FREE_TEXT = ("name", "experiment", "device", "resume")  # looked up (and listed) where they are used
+FREE_TEXT = ("name", "experiment", "device", "resume", "ray_address")  # looked up (and listed) where they are used
 
 
 def _describe(rule: tuple) -> str:

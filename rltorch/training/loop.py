@@ -13,6 +13,7 @@ and call ``train(cfg, "runs/x")``.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -54,6 +55,7 @@ class Parts:
     eval_env: TransformedEnv
     info: EnvInfo
     algorithm: Algorithm
+    env_seed: int = 0
 
 
 def fingerprint(cfg) -> dict[str, object]:
@@ -83,7 +85,82 @@ def build_parts(cfg, *, env_seed: int) -> Parts:
     info = env_info(cfg.env, env)
     eval_env = build_env(cfg.env, num_envs=cfg.eval.episodes, seed=cfg.eval.seed, **kind)
     algorithm = cls(cfg, info).to(device)
-    return Parts(env=env, eval_env=eval_env, info=info, algorithm=algorithm)
+    return Parts(env=env, eval_env=eval_env, info=info, algorithm=algorithm, env_seed=int(env_seed))
+
+
+def build_collector(cfg, parts: Parts, *, random_frames: int):
+    """The TorchRL collector of ``collector.backend``: ``local`` (a ``Collector`` stepping
+    ``parts.env`` with the algorithm's own modules, no weight sync needed), ``async`` (an
+    ``AsyncCollector``: one worker process builds the env and collects the next batch while this
+    process learns; weights, normaliser and exploration state are sent before every batch) or
+    ``ray`` (TorchRL's ``RayCollector``: ``collector.num_workers`` actors on a local or remote Ray
+    cluster, each with ``env.num_envs / num_workers`` copies, synchronised batches)."""
+    algorithm = parts.algorithm
+    common = {
+        "frames_per_batch": algorithm.frames_per_batch,
+        "total_frames": -1,
+        "init_random_frames": random_frames or None,
+        "exploration_type": ExplorationType.RANDOM,
+    }
+    backend = cfg.collector.backend
+    device = cfg.train.device
+    env_kwargs = {"device": device, "discrete": parts.info.discrete, "algorithm": cfg.algo.name}
+    if backend == "local":
+        return Collector(
+            parts.env, algorithm.acting_policy, device=device, auto_register_policy_transforms=False, **common
+        )
+    if backend == "async":
+        from torchrl.collectors import AsyncCollector
+
+        make_env = functools.partial(build_env, cfg.env, seed=parts.env_seed, **env_kwargs)
+        return AsyncCollector(make_env, algorithm.acting_policy, update_at_each_batch=True, **common)
+    return _ray_collector(cfg, parts, env_kwargs, common)
+
+
+def _ray_collector(cfg, parts: Parts, env_kwargs: dict, common: dict):
+    try:
+        import ray
+        from torchrl.collectors.distributed import RayCollector
+    except ImportError as error:
+        raise ConfigError(
+            f"collector.backend=ray needs ray (pip install -c constraints.txt -e .[ray]): {error}"
+        ) from None
+    workers, copies = int(cfg.collector.num_workers), int(cfg.env.num_envs)
+    if copies % workers or algorithm_frames(parts) % workers:
+        raise ConfigError(
+            f"collector.num_workers ({workers}) must divide env.num_envs ({copies}) and algo.frames_per_batch"
+        )
+    if not ray.is_initialized():
+        options = {"include_dashboard": False, "ignore_reinit_error": True, "log_to_driver": False}
+        if cfg.collector.ray_address is not None:
+            ray.init(address=str(cfg.collector.ray_address), **options)
+        else:
+            num_cpus = cfg.collector.ray_num_cpus
+            ray.init(num_cpus=None if num_cpus is None else int(num_cpus), **options)
+    factories = [
+        functools.partial(
+            build_env, cfg.env, num_envs=copies // workers, seed=parts.env_seed + 7919 * index, **env_kwargs
+        )
+        for index in range(workers)
+    ]
+    return RayCollector(
+        factories,
+        parts.algorithm.acting_policy,
+        collector_class=Collector,
+        collector_kwargs=[{"auto_register_policy_transforms": False}] * workers,
+        remote_configs={
+            "num_cpus": float(cfg.collector.cpus_per_worker),
+            "memory": int(cfg.collector.memory_per_worker),
+        },
+        num_collectors=workers,
+        sync=True,
+        # RayCollector stops at total_frames (-1 is no limit elsewhere): the loop stops itself
+        **{**common, "init_random_frames": common["init_random_frames"] or 0, "total_frames": 2**62},
+    )
+
+
+def algorithm_frames(parts: Parts) -> int:
+    return int(parts.algorithm.frames_per_batch)
 
 
 def check_config(cfg) -> None:
@@ -608,17 +685,8 @@ def _loop(run: Run) -> dict:
     algorithm = parts.algorithm
     total_steps = int(cfg.train.total_steps)
     random_frames = max(algorithm.learning_starts - counters.env_steps, 0)
-    # A single-process collector acts with the algorithm's own modules: updates need no weight sync.
-    collector = Collector(
-        parts.env,
-        algorithm.acting_policy,
-        frames_per_batch=algorithm.frames_per_batch,
-        total_frames=-1,
-        init_random_frames=random_frames or None,
-        exploration_type=ExplorationType.RANDOM,
-        device=cfg.train.device,
-        auto_register_policy_transforms=False,
-    )
+    collector = build_collector(cfg, parts, random_frames=random_frames)
+    remote = cfg.collector.backend == "ray"  # the async collector syncs before every batch itself
     stop_return = cfg.train.stop_return
     stop_success = cfg.train.get("stop_success_rate")
     if stop_success is not None and not parts.info.has_success:
@@ -641,6 +709,8 @@ def _loop(run: Run) -> dict:
     video_on = bool(cfg.logger.video)
     try:
         for batch in collector if counters.env_steps < total_steps else ():
+            if batch.ndim > 2:  # RayCollector stacks its actors' batches: [actors, copies, T] -> [copies, T]
+                batch = batch.reshape(-1, batch.shape[-1])
             previous = counters.env_steps
             frames = batch.numel()
             counters.env_steps += frames
@@ -654,6 +724,8 @@ def _loop(run: Run) -> dict:
             )
             if count:
                 run.learn(data, count)
+                if remote:
+                    collector.update_policy_weights_()
             step = counters.env_steps
             if run.diverged is not None:
                 break

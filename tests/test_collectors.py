@@ -1,0 +1,129 @@
+"""Collector backends: the async worker process acts with the learner's newest weights (and
+normaliser statistics), and a run with it trains, checkpoints and resumes like a local one."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from rltorch.training import compose_config, train
+from rltorch.training.loop import build_collector, build_parts
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::UserWarning")
+
+DETERMINISTIC = [
+    "logger=quiet",
+    "algo=actor_critic_replay",
+    "algo.exploration.start=0",
+    "algo.input_norm=true",
+    "env.num_envs=4",
+    "algo.frames_per_batch=32",
+    "algo.learning_starts=0",
+]
+
+
+def test_async_worker_acts_with_the_learners_latest_weights_and_statistics():
+    cfg = compose_config([*DETERMINISTIC, "collector.backend=async"])
+    parts = build_parts(cfg, env_seed=0)
+    algorithm = parts.algorithm
+    collector = build_collector(cfg, parts, random_frames=0)
+    try:
+        batches = iter(collector)
+        first = next(batches)
+        with torch.no_grad():  # change the actor and the normaliser in the learner only
+            for parameter in algorithm.actor.parameters():
+                parameter.add_(0.3 * torch.randn_like(parameter))
+            algorithm.network_input.update_stats(first.reshape(-1))
+        next(batches)  # requested before the change: old weights
+        third = next(batches).reshape(-1)
+        with torch.no_grad():
+            expected = algorithm.eval_policy(third.select("observation").clone()).get("action")
+        assert torch.allclose(third.get("action"), expected, atol=1e-5)
+        with torch.no_grad():
+            old = first.reshape(-1)
+            assert not torch.allclose(
+                old.get("action"), algorithm.eval_policy(old.select("observation").clone()).get("action")
+            )
+    finally:
+        collector.shutdown()
+        parts.env.close()
+
+
+def test_async_run_trains_and_resumes(tmp_path):
+    overrides = ["logger=quiet", "experiment=smoke", "algo=actor_critic_replay", "collector.backend=async"]
+    overrides += ["train.total_steps=512", "eval.every=256", "checkpoint.every=256"]
+    summary = train(compose_config(overrides), tmp_path / "run")
+    assert summary["env_steps"] == 512 and summary["updates"] > 0 and not summary["diverged"]
+    (tmp_path / "run" / "summary.json").unlink()
+    for path in sorted((tmp_path / "run" / "checkpoints").glob("step_*.pt"))[1:]:
+        path.unlink()
+    resumed = train(compose_config(overrides), tmp_path / "run", resume=True)
+    assert resumed["env_steps"] == 512 and resumed["segments"] == 2
+
+
+def test_ray_without_ray_is_one_clear_error(tmp_path):
+    try:
+        import ray  # noqa: F401
+
+        pytest.skip("ray is installed: covered by the Ray test")
+    except ImportError:
+        pass
+    from rltorch.errors import ConfigError
+
+    cfg = compose_config(["logger=quiet", "experiment=smoke", "collector.backend=ray"])
+    with pytest.raises(ConfigError, match=r"collector.backend=ray needs ray"):
+        train(cfg, tmp_path / "run")
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.mark.timeout(300)
+def test_ray_collects_whole_fetch_episodes_and_syncs_weights(local_ray):
+    cfg = compose_config(
+        ["logger=quiet", "experiment=fetch_reach", "collector.backend=ray", "collector.num_workers=2"]
+        + [
+            "collector.cpus_per_worker=1",
+            "collector.memory_per_worker=1000000000",
+            "algo.exploration.start=0",
+        ]
+        + ["algo.exploration.random_prob=0"]
+    )
+    parts = build_parts(cfg, env_seed=0)
+    algorithm = parts.algorithm
+    collector = build_collector(cfg, parts, random_frames=0)
+    try:
+        batches = iter(collector)
+        first = next(batches)
+        assert first.batch_size == torch.Size([2, 1, 50])  # [actors, copies, steps]: one episode each
+        first = first.reshape(2, 50)  # one 50-step episode from each actor's copy
+        assert first.get(("next", "truncated"))[:, -1].all() and not first.get(("next", "done"))[:, :-1].any()
+        assert first.get("observation").dtype == torch.float32
+        with torch.no_grad():
+            for parameter in algorithm.actor.parameters():
+                parameter.add_(0.3 * torch.randn_like(parameter))
+            algorithm.network_input.update_stats(first.reshape(-1))
+        collector.update_policy_weights_()
+        second = next(batches).reshape(-1)
+        with torch.no_grad():
+            expected = algorithm.eval_policy(second.select("observation", "desired_goal").clone()).get(
+                "action"
+            )
+        assert torch.allclose(second.get("action"), expected, atol=1e-5)
+    finally:
+        collector.shutdown()
+        parts.env.close()
+
+
+@pytest.mark.timeout(300)
+def test_ray_run_trains(local_ray, tmp_path):
+    overrides = ["logger=quiet", "experiment=fetch_reach", "collector.backend=ray", "collector.num_workers=2"]
+    overrides += ["train.total_steps=400", "eval.every=0", "eval.episodes=2", "approximator.hidden=[32]"]
+    overrides += ["actor.hidden=[32]", "checkpoint.every=0"]
+    summary = train(compose_config(overrides), tmp_path / "run")
+    assert summary["env_steps"] == 400 and summary["updates"] > 0
