@@ -273,7 +273,7 @@ class CollectorConfig:
 
     backend: str = "local"  # local (Collector, this process) | async (AsyncCollector: one worker process collects the next batch while this one learns) | ray (RayCollector)
     num_workers: int = 1  # ray: collector actors (each steps env.num_envs / num_workers copies)
-    ray_address: str | None = None  # ray: an existing cluster ("auto" or "ray://<head>:10001"); null starts a local Ray
+    ray_address: str | None = None  # ray: a running cluster ("auto", "ray://<head>:10001"); null: a local Ray
     ray_num_cpus: int | None = None  # ray: CPUs of the local Ray started when ray_address is null; null = all
     cpus_per_worker: float = 1.0  # ray: CPUs requested by each collector actor
     memory_per_worker: int = 2_000_000_000  # ray: bytes of memory requested by each collector actor
@@ -460,7 +460,7 @@ CHOICE_RULES: dict[str, tuple[str, ...]] = {
     "actor_squash": _choices.SQUASHES,
     "backend": _choices.COLLECTOR_BACKENDS,
 }
-FREE_TEXT = ("name", "experiment", "device", "resume", "ray_address")  # looked up (and listed) where they are used
+FREE_TEXT = ("name", "experiment", "device", "resume", "ray_address")  # checked where they are used
 
 
 def _describe(rule: tuple) -> str:
