@@ -3,7 +3,7 @@ app_name: rltorch train
 header: |
   ${hydra.help.app_name}: approximate Q-learning, averaging networks and the Gaussian-exploration
   actor-critic (online: algo=actor_critic | cacla | cacla_var; with replay: algo=actor_critic_replay)
-  on the rltorch envs. `approximator` is the value function (Q, or the critic), `actor` the policy.
+  on the rltorch envs, Fetch (gymnasium-robotics) with hindsight replay included. `approximator` is the value function (Q, or the critic), `actor` the policy.
   A run writes <run_dir>/{config.yaml, tensorboard/, checkpoints/, summary.json}; the last line
   printed names the run directory.
 
@@ -14,6 +14,8 @@ footer: |
     python scripts/train.py experiment=pendulum_rbf           # a preset from conf/experiment/
     python scripts/train.py algo=cacla actor=rbf approximator=rbf    # online CACLA, RBF actor and critic
     python scripts/train.py algo=actor_critic_replay algo.loss=ddpg  # the replay form (DDPG / TD3)
+    python scripts/train.py experiment=fetch_reach            # DDPG + HER on FetchReach-v4
+    python scripts/train.py experiment=fetch_push collector.backend=async   # collection beside learning
     python scripts/train.py resume=runs/2026-01-01/12-00-00-000000   # continue a killed run in place
     python scripts/train.py resume=<run_dir> train.total_steps=60000  # ... and train it longer
     python scripts/train.py -m seed=0,1,2                     # parallel seeds (joblib launcher)
