@@ -31,7 +31,9 @@ def divergence_mdp() -> FiniteMDP:
 
 
 def divergence_threshold(gamma: float) -> float:
-    """Deck 001: standard online value iteration diverges when h > 1 / (0.5 gamma - 0.25)."""
+    """Deck 001's threshold h > 1 / (0.5 gamma - 0.25) for standard online value iteration: the
+    small-step-size limit alpha -> 0. For a step size alpha the exact threshold is higher,
+    -log(1 - alpha) / log(1 + alpha (0.5 gamma - 0.25)) (:func:`rltorch.lectures.divergence_threshold_exact`)."""
     slope = 0.5 * gamma - 0.25
     return float("inf") if slope <= 0 else 1.0 / slope
 
