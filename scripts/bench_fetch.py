@@ -302,6 +302,23 @@ def throughput() -> None:
     )
     collector.shutdown()
 
+    from rltorch.training.loop import build_collector, build_parts
+
+    async_cfg = compose_config(["experiment=fetch_reach", "logger=quiet", "collector.backend=async"])
+    parts = build_parts(async_cfg, env_seed=0)
+    collector = build_collector(async_cfg, parts, random_frames=0)
+    began = None
+    for index, _ in enumerate(collector):
+        if index == 0:
+            began = time.perf_counter()
+        if index * 100 >= steps:
+            break
+    rows.append(
+        ("collector.backend=async: 2 copies in 1 worker process", steps / (time.perf_counter() - began))
+    )
+    collector.shutdown()
+    parts.env.close()
+
     def make():
         from rltorch.envs import make_env as make
 
