@@ -334,6 +334,7 @@ def throughput() -> None:
     rows.append(("MultiSyncCollector, 2 worker processes x 1 copy", steps / (time.perf_counter() - began)))
     multi.shutdown()
 
+    torch.set_num_threads(1)  # the multi-process collectors' shutdown raised it
     for hidden in ("[64,64]", "[256,256,256]"):
         cfg = compose_config(
             [

@@ -54,6 +54,7 @@ def test_async_run_trains_and_resumes(tmp_path):
     overrides += ["train.total_steps=512", "eval.every=256", "checkpoint.every=256"]
     summary = train(compose_config(overrides), tmp_path / "run")
     assert summary["env_steps"] == 512 and summary["updates"] > 0 and not summary["diverged"]
+    assert torch.get_num_threads() == 1  # train.num_threads, whatever the collector's shutdown set
     (tmp_path / "run" / "summary.json").unlink()
     for path in sorted((tmp_path / "run" / "checkpoints").glob("step_*.pt"))[1:]:
         path.unlink()

@@ -113,7 +113,13 @@ def build_collector(cfg, parts: Parts, *, random_frames: int):
         from torchrl.collectors import AsyncCollector
 
         make_env = functools.partial(build_env, cfg.env, seed=parts.env_seed, **env_kwargs)
-        return AsyncCollector(make_env, algorithm.acting_policy, update_at_each_batch=True, **common)
+        return AsyncCollector(
+            make_env,
+            algorithm.acting_policy,
+            update_at_each_batch=True,
+            num_threads=int(cfg.train.num_threads),
+            **common,
+        )
     return _ray_collector(cfg, parts, env_kwargs, common)
 
 
@@ -763,6 +769,9 @@ def _loop(run: Run) -> dict:
                 run.save()
     finally:
         collector.shutdown()
+        # TorchRL's multi-process collectors hand their workers' threads back to this process on
+        # shutdown (2 here instead of train.num_threads: 13 ms updates became 790 ms beside a busy core)
+        torch.set_num_threads(int(cfg.train.num_threads))
 
     if run.diverged is not None:
         message = (

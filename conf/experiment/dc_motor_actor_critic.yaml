@@ -1,0 +1,47 @@
+# @package _global_
+# Deck 000's Gaussian-exploration actor-critic (CACLA's actor rule) swinging up the DC-motor
+# pendulum (Ts = 5 ms, |u| <= 3 V, gamma 0.98): 15 x 15 fuzzy (triangular) actor h(x) and critic
+# V(x), 256 copies from random starts, TD(lambda = 0.95) over 4 steps per copy per update, Adam
+# 0.1, sigma 0.5 -> 0.05 of the half-range (1.5 V -> 0.15 V) linearly over the 4M env steps.
+# Measured (scripts/bench_dc_motor_actor_critic.py, 100 unseen starts near hanging down, success
+# = |theta| < 0.1 rad and |thetadot| < 1 rad/s by 3 s and kept to 5 s): every seed swings up and
+# holds near upright, but the learned mean policy keeps a steady offset of 0.07-0.33 rad (most
+# likely the centre core of h, biased by braking on arrival), so 100 % in seed 0 and 0 % in seeds 1
+# and 2: the goal (100 % in every seed) is NOT met by this preset. See the bench's table.
+defaults:
+  - override /env: dc_motor_pendulum
+  - override /algo: cacla
+  - override /actor: fuzzy
+  - override /approximator: fuzzy
+experiment: dc_motor_actor_critic
+train:
+  total_steps: 4000000
+env:
+  num_envs: 256
+  kwargs:
+    random_start: true
+actor:
+  num_points: [15, 15]
+approximator:
+  num_points: [15, 15]
+algo:
+  gamma: 0.98
+  reward_scale: 0.01
+  estimator: td_lambda
+  lmbda: 0.95
+  frames_per_batch: 1024
+  actor_lr: 0.1
+  critic_lr: 0.1
+  exploration:
+    schedule: linear
+    start: 0.5
+    end: 0.05
+    steps: 4000000
+eval:
+  every: 204800
+checkpoint:
+  every: 1000000
+logger:
+  scalars_every: 51200
+  histograms_every: 500000
+  surfaces_every: 500000

@@ -1,0 +1,36 @@
+"""The online actor-critic on the DC-motor pendulum (deck 000's swing-up): the preset composes with
+fuzzy actor and critic, and a short seeded run raises the evaluation return far above the zero
+policy's (the untrained actor, h = 0) on the same evaluation starts. The swing-up benchmark itself
+is scripts/bench_dc_motor_actor_critic.py."""
+
+from __future__ import annotations
+
+from rltorch.training import compose_config, train
+from rltorch.training.evaluation import evaluate
+from rltorch.training.loop import build_parts
+
+PRESET = ["experiment=dc_motor_actor_critic", "logger=quiet", "train.num_threads=1"]
+# Measured (seeds 0 / 1 / 2, 1M env steps, about 12-13 s each on one thread): the zero policy returns
+# -25,288 on the 16 evaluation starts; the learned mean policy -5,251 / -3,958 / -5,178 (at 300k
+# steps still -19,336 / -16,012 / -18,129). The bound asks for less than 40 % of the zero policy's cost.
+ZERO_FRACTION = 0.4
+SHORT = ["train.total_steps=1000000", "eval.every=0", "checkpoint.every=0", "seed=0"]
+
+
+def test_preset_composes():
+    cfg = compose_config(PRESET)
+    assert cfg.env.name == "dc_motor_pendulum"
+    assert cfg.algo.name == "actor_critic" and cfg.algo.actor_rule in ("cacla", "deck", "cacla_var")
+    assert cfg.actor.name == "fuzzy" and cfg.approximator.name == "fuzzy"
+    assert cfg.env.kwargs.random_start is True
+
+
+def test_short_run_beats_zero_policy(tmp_path):
+    cfg = compose_config([*PRESET, *SHORT])
+    parts = build_parts(cfg, env_seed=int(cfg.seed))
+    zero = evaluate(
+        parts.eval_env, parts.algorithm.eval_policy, max_steps=parts.info.max_steps, seed=cfg.eval.seed
+    ).return_mean
+    summary = train(cfg, tmp_path / "run")
+    learned = summary["eval"]["return_mean"]
+    assert learned > ZERO_FRACTION * zero, (learned, zero)
