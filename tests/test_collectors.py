@@ -62,18 +62,23 @@ def test_async_run_trains_and_resumes(tmp_path):
     assert resumed["env_steps"] == 512 and resumed["segments"] == 2
 
 
-def test_ray_without_ray_is_one_clear_error(tmp_path):
-    try:
-        import ray  # noqa: F401
+def test_ray_without_ray_is_one_clear_error(tmp_path, monkeypatch):
+    import sys
 
-        pytest.skip("ray is installed: covered by the Ray test")
-    except ImportError:
-        pass
     from rltorch.errors import ConfigError
 
+    monkeypatch.setitem(sys.modules, "ray", None)  # as on an install without the ray extra
     cfg = compose_config(["logger=quiet", "experiment=smoke", "collector.backend=ray"])
     with pytest.raises(ConfigError, match=r"collector.backend=ray needs ray"):
         train(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+    monkeypatch.undo()
+    uneven = compose_config(
+        ["logger=quiet", "experiment=smoke", "collector.backend=ray", "collector.num_workers=3"]
+    )
+    with pytest.raises(ConfigError, match=r"collector.num_workers \(3\) must divide env.num_envs \(8\)"):
+        train(uneven, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.fixture(scope="module")

@@ -124,18 +124,10 @@ def build_collector(cfg, parts: Parts, *, random_frames: int):
 
 
 def _ray_collector(cfg, parts: Parts, env_kwargs: dict, common: dict):
-    try:
-        import ray
-        from torchrl.collectors.distributed import RayCollector
-    except ImportError as error:
-        raise ConfigError(
-            f"collector.backend=ray needs ray (pip install -c constraints.txt -e .[ray]): {error}"
-        ) from None
+    import ray  # check_config made sure it is there
+    from torchrl.collectors.distributed import RayCollector
+
     workers, copies = int(cfg.collector.num_workers), int(cfg.env.num_envs)
-    if copies % workers or algorithm_frames(parts) % workers:
-        raise ConfigError(
-            f"collector.num_workers ({workers}) must divide env.num_envs ({copies}) and algo.frames_per_batch"
-        )
     if not ray.is_initialized():
         options = {"include_dashboard": False, "ignore_reinit_error": True, "log_to_driver": False}
         if cfg.collector.ray_address is not None:
@@ -165,10 +157,6 @@ def _ray_collector(cfg, parts: Parts, env_kwargs: dict, common: dict):
     )
 
 
-def algorithm_frames(parts: Parts) -> int:
-    return int(parts.algorithm.frames_per_batch)
-
-
 def check_config(cfg) -> None:
     """Every numeric key against its rule (:func:`validate_values`), then what spans several keys or
     needs torch; each failure is one ConfigError naming the key."""
@@ -184,6 +172,20 @@ def check_config(cfg) -> None:
         if node is not None and node.init == "uniform" and float(node.init_low) > float(node.init_high):
             raise ConfigError(
                 f"{group}.init_low ({node.init_low}) must be <= {group}.init_high ({node.init_high})"
+            )
+    collector = cfg.get("collector")
+    if collector is not None and collector.backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError as error:
+            raise ConfigError(
+                f"collector.backend=ray needs ray (pip install -c constraints.txt -e .[ray]): {error}"
+            ) from None
+        workers = int(collector.num_workers)
+        if int(cfg.env.num_envs) % workers or int(algo.frames_per_batch) % workers:
+            raise ConfigError(
+                f"collector.num_workers ({workers}) must divide env.num_envs ({cfg.env.num_envs}) and "
+                f"algo.frames_per_batch ({algo.frames_per_batch})"
             )
     try:
         device = torch.device(str(cfg.train.device))
