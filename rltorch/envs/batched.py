@@ -5,6 +5,7 @@ done / terminated / truncated flags."""
 from __future__ import annotations
 
 import torch
+from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
@@ -42,10 +43,57 @@ def _as_max_steps(max_steps) -> int:
 
 
 class BatchedTorchEnv(EnvBase):
-    """Base of the batched pure-torch envs: ``self.rng`` seeded by ``set_seed``, shared specs."""
+    """Base of the batched pure-torch envs: ``self.rng`` seeded by ``set_seed``, shared specs, and
+    the reset of a physical ``state`` (fresh draws, or a given state with ``set_state``)."""
 
     rng: torch.Generator
     dtype: torch.dtype
+    state_dim: int  # size of the physical state (the plants set it)
+
+    def _initial_state(self) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _given_state(self, state: torch.Tensor) -> torch.Tensor:
+        """A state handed to ``reset`` with ``set_state`` as the env holds it (e.g. angles wrapped)."""
+        return state
+
+    def _reset_state(self, tensordict: TensorDictBase | None, set_state) -> torch.Tensor:
+        """The state after a (partial) reset: the given ``state`` when one is passed (unless
+        ``set_state=False``), else fresh draws where ``_reset`` is set and the old state elsewhere."""
+        shape = self.batch_size
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        old_state = None if tensordict is None else tensordict.get("state", None)
+        if old_state is not None and set_state is not False:
+            if old_state.shape != (*shape, self.state_dim):
+                raise ConfigError(
+                    f"state must have shape {(*shape, self.state_dim)}, got {tuple(old_state.shape)}"
+                )
+            return self._given_state(old_state.to(device=self.device, dtype=self.dtype))
+        state = self._initial_state()
+        if mask is not None and old_state is not None:
+            state = torch.where(mask.reshape(*shape, 1), state, old_state.to(self.dtype))
+        return state
+
+    def _reset_output(self, tensordict: TensorDictBase | None, **entries: torch.Tensor) -> TensorDictBase:
+        """``entries`` with ``step_count`` (zero where reset, kept elsewhere) and cleared done flags."""
+        shape = self.batch_size
+        count = torch.zeros((*shape, 1), dtype=torch.int64, device=self.device)
+        if tensordict is not None:
+            mask, old_count = tensordict.get("_reset", None), tensordict.get("step_count", None)
+            if mask is not None and old_count is not None:
+                count = torch.where(mask.reshape(*shape, 1), count, old_count)
+        done = torch.zeros((*shape, 1), dtype=torch.bool, device=self.device)
+        return TensorDict(
+            {
+                **entries,
+                "step_count": count,
+                "done": done,
+                "terminated": done.clone(),
+                "truncated": done.clone(),
+            },
+            batch_size=shape,
+            device=self.device,
+        )
 
     def _set_seed(self, seed: int | None) -> None:
         """Seeds the env's generator; ``None`` draws a seed from torch's global generator."""

@@ -67,6 +67,7 @@ class CartPoleEnv(BatchedTorchEnv):
     tau = 0.02
     x_threshold = 2.4
     obs_dim = 4
+    state_dim = 4  # (x, x_dot, theta, theta_dot)
     state_names = ("x", "x_dot", "theta", "theta_dot")
 
     def __init__(
@@ -193,36 +194,8 @@ class CartPoleEnv(BatchedTorchEnv):
         return next_state, torch.ones_like(f).unsqueeze(-1)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        shape = self.batch_size
-        mask = old_state = old_count = None
-        if tensordict is not None:
-            mask = tensordict.get("_reset", None)
-            old_state = tensordict.get("state", None)
-            old_count = tensordict.get("step_count", None)
-        if old_state is not None and kwargs.get("set_state") is not False:
-            if old_state.shape != (*shape, 4):
-                raise ConfigError(f"state must have shape {(*shape, 4)}, got {tuple(old_state.shape)}")
-            state = old_state.to(device=self.device, dtype=self.dtype)
-        else:
-            state = self._initial_state()
-            if mask is not None and old_state is not None:
-                state = torch.where(mask.reshape(*shape, 1), state, old_state.to(self.dtype))
-        count = torch.zeros((*shape, 1), dtype=torch.int64, device=self.device)
-        if mask is not None and old_count is not None:
-            count = torch.where(mask.reshape(*shape, 1), count, old_count)
-        done = torch.zeros((*shape, 1), dtype=torch.bool, device=self.device)
-        return TensorDict(
-            {
-                "observation": self.observation_from_state(state),
-                "state": state,
-                "step_count": count,
-                "done": done,
-                "terminated": done.clone(),
-                "truncated": done.clone(),
-            },
-            batch_size=shape,
-            device=self.device,
-        )
+        state = self._reset_state(tensordict, kwargs.get("set_state"))
+        return self._reset_output(tensordict, observation=self.observation_from_state(state), state=state)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         state, reward = self.dynamics(tensordict.get("state"), tensordict.get("action"))

@@ -296,12 +296,11 @@ class CascadeCartPoleEnv(BatchedTorchEnv):
     # -- TorchRL --------------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         shape = self.batch_size
-        mask = old_state = old_ref = old_count = old_theta_ref = None
+        mask = old_state = old_ref = old_theta_ref = None
         if tensordict is not None:
             mask = tensordict.get("_reset", None)
             old_state = tensordict.get("state", None)
             old_ref = tensordict.get("x_ref", None)
-            old_count = tensordict.get("step_count", None)
             old_theta_ref = tensordict.get("theta_ref", None)
         reset = (
             torch.ones(shape, dtype=torch.bool, device=self.device)
@@ -329,23 +328,12 @@ class CascadeCartPoleEnv(BatchedTorchEnv):
         theta_ref = self.outer_loop(x_ref, state[..., :1], update=None if mask is None else reset)
         if old_theta_ref is not None and mask is not None:
             theta_ref = torch.where(reset.unsqueeze(-1), theta_ref, old_theta_ref.to(self.dtype))
-        count = torch.zeros((*shape, 1), dtype=torch.int64, device=self.device)
-        if old_count is not None:
-            count = torch.where(reset.unsqueeze(-1), count, old_count)
-        done = torch.zeros((*shape, 1), dtype=torch.bool, device=self.device)
-        return TensorDict(
-            {
-                "observation": self.observation_from(state, theta_ref),
-                "state": state,
-                "x_ref": x_ref,
-                "theta_ref": theta_ref,
-                "step_count": count,
-                "done": done,
-                "terminated": done.clone(),
-                "truncated": done.clone(),
-            },
-            batch_size=shape,
-            device=self.device,
+        return self._reset_output(
+            tensordict,
+            observation=self.observation_from(state, theta_ref),
+            state=state,
+            x_ref=x_ref,
+            theta_ref=theta_ref,
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -51,6 +51,7 @@ class _BatchedPendulum(BatchedTorchEnv):
     state_bounds: StateBounds
     max_action: float
     obs_dim: int
+    state_dim = 2  # (theta, thetadot)
 
     def __init__(self, batch_size, *, max_steps, dtype, device, seed):
         super().__init__(device=device, batch_size=_as_batch_size(batch_size))
@@ -118,38 +119,12 @@ class _BatchedPendulum(BatchedTorchEnv):
     def dynamics(self, state: torch.Tensor, action: torch.Tensor):
         raise NotImplementedError
 
+    def _given_state(self, state: torch.Tensor) -> torch.Tensor:
+        return torch.stack([angle_normalize(state[..., 0]), state[..., 1]], -1)
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        shape = self.batch_size
-        mask = old_state = old_count = None
-        if tensordict is not None:
-            mask = tensordict.get("_reset", None)
-            old_state = tensordict.get("state", None)
-            old_count = tensordict.get("step_count", None)
-        if old_state is not None and kwargs.get("set_state") is not False:
-            if old_state.shape != (*shape, 2):
-                raise ConfigError(f"state must have shape {(*shape, 2)}, got {tuple(old_state.shape)}")
-            state = old_state.to(device=self.device, dtype=self.dtype)
-            state = torch.stack([angle_normalize(state[..., 0]), state[..., 1]], -1)
-        else:
-            state = self._initial_state()
-            if mask is not None and old_state is not None:
-                state = torch.where(mask.reshape(*shape, 1), state, old_state)
-        count = torch.zeros((*shape, 1), dtype=torch.int64, device=self.device)
-        if mask is not None and old_count is not None:
-            count = torch.where(mask.reshape(*shape, 1), count, old_count)
-        done = torch.zeros((*shape, 1), dtype=torch.bool, device=self.device)
-        return TensorDict(
-            {
-                "observation": self.observation_from_state(state),
-                "state": state,
-                "step_count": count,
-                "done": done,
-                "terminated": done.clone(),
-                "truncated": done.clone(),
-            },
-            batch_size=shape,
-            device=self.device,
-        )
+        state = self._reset_state(tensordict, kwargs.get("set_state"))
+        return self._reset_output(tensordict, observation=self.observation_from_state(state), state=state)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
