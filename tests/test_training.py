@@ -557,6 +557,7 @@ def test_every_numeric_key_of_every_schema_has_a_value_rule():
         config.EvalConfig,
         config.TrainConfig,
         config.HERConfig,
+        config.CollectorConfig,
         config.Config,
         *config.ALGORITHM_SCHEMAS.values(),
         *config.APPROXIMATOR_SCHEMAS.values(),
