@@ -29,14 +29,16 @@ PROCESS_START = time.time()
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import os  # noqa: E402
 import statistics  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from scripts.worker import fmt, run_worker  # noqa: E402
+
 THRESHOLD = 0.95
 EVAL_EVERY = 500
 EVAL_EPISODES = 20
@@ -380,22 +382,6 @@ def throughput() -> None:
         print(f"| {label} | {value if isinstance(value, str) else f'{value:,.0f}'} |")
 
 
-def run_worker(learner: str, seed: int, max_steps: int) -> dict:
-    with tempfile.TemporaryDirectory() as tmp:
-        result_file = Path(tmp) / "result.json"
-        env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
-        command = [sys.executable, __file__, "--worker", learner, "--seed", str(seed)]
-        command += ["--max-steps", str(max_steps), "--result", str(result_file)]
-        subprocess.run(
-            command, check=True, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-        )
-        return json.loads(result_file.read_text())
-
-
-def fmt(value, spec: str) -> str:
-    return "never" if value is None else format(value, spec)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -443,7 +429,7 @@ def main() -> None:
     rows = []
     for learner in args.learners:
         for seed in args.seeds:
-            result = {"learner": learner, "seed": seed, **run_worker(learner, seed, args.max_steps)}
+            result = {"learner": learner, "seed": seed, **run_worker(__file__, learner, seed, args.max_steps)}
             rows.append(result)
             print(json.dumps(result), flush=True)
     print(

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from scripts.worker import fmt  # noqa: E402
 
 THRESHOLD = -200.0
 EVAL_EVERY = 1000
@@ -126,10 +127,6 @@ def run_sac(seed: int, max_steps: int) -> dict:
         "final_steps": last["env_steps"],
         "train_seconds": last["train_wall_time_s"],
     }
-
-
-def fmt(value, spec):
-    return "never" if value is None else format(value, spec)
 
 
 def main() -> None:
