@@ -25,3 +25,4 @@ AVERAGING_OUTPUTS = ("softmax", "normalized_relu")
 INITS = ("zeros", "uniform", "normal")
 SQUASHES = ("clip", "tanh")
 COLLECTOR_BACKENDS = ("local", "async", "ray")
+DTYPES = ("float32", "float64")  # precision of a planning iterate

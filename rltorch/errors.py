@@ -60,6 +60,17 @@ def check_action_index(action: torch.Tensor, num_actions: int, name: str = "acti
         )
 
 
+def check_finite_action(action: torch.Tensor, name: str = "action") -> torch.Tensor:
+    """A continuous action handed to an env: every entry finite (a NaN would silently poison the state)."""
+    import torch
+
+    if not bool(torch.isfinite(action).all()):
+        raise ConfigError(
+            f"{name} must be finite, got {action[~torch.isfinite(action)][:3].tolist()} among the copies"
+        )
+    return action
+
+
 def check_nonnegative(value, name: str) -> float:
     """An exploration std, a step count: zero or more."""
     number = float(value)

@@ -233,13 +233,38 @@ def test_killed_fetch_run_resumes(tmp_path):
         "checkpoint.every=200",
     ]
     run = tmp_path / "run"
-    train(compose_config(overrides), run)
+    first = train(compose_config(overrides), run)
+    final = torch.load(first["final_checkpoint"], weights_only=True)["algorithm"]["modules"]
     # as if killed after the 200-step checkpoint: the newer checkpoint and the summary are gone
     (run / "summary.json").unlink()
     for path in sorted((run / "checkpoints").glob("step_*.pt"))[1:]:
         path.unlink()
     summary = train(compose_config(overrides), run, resume=True)
     assert summary["env_steps"] == 400 and summary["segments"] == 2
+    # every copy's MuJoCo state, goal and generator came back: the same run as the uninterrupted one
+    assert summary["eval"] == first["eval"] and summary["updates"] == first["updates"]
+    resumed = torch.load(summary["final_checkpoint"], weights_only=True)["algorithm"]["modules"]
+    assert all(torch.equal(final[key], resumed[key]) for key in final)
+
+
+def test_a_fetch_snapshot_continues_every_copy_exactly():
+    """Two envs, one restored from the other's snapshot mid-episode, step on bit for bit, across resets."""
+    actions = torch.rand(120, 3, 4, generator=torch.Generator().manual_seed(0)) * 2 - 1
+    source = make_env("fetch_push", batch_size=3, seed=1)
+    carrier = source.reset()
+    for t in range(30):
+        _, carrier = source.step_and_maybe_reset(carrier.set("action", actions[t]))
+    copy = make_env("fetch_push", batch_size=3, seed=2)
+    copy.reset()
+    copy.load_snapshot(source.snapshot())
+    twin = carrier.clone()
+    for t in range(30, 120):  # through the end of the first episode and the partial resets after it
+        out, carrier = source.step_and_maybe_reset(carrier.set("action", actions[t]))
+        out_copy, twin = copy.step_and_maybe_reset(twin.set("action", actions[t]))
+        for key in ("observation", "achieved_goal", "desired_goal", "reward", "is_success"):
+            assert torch.equal(out["next", key], out_copy["next", key]), (t, key)
+    source.close()
+    copy.close()
 
 
 @pytest.mark.timeout(240)

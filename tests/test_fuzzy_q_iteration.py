@@ -187,3 +187,91 @@ def test_swing_up_needs_resolution_on_the_dc_motor_pendulum():
     assert fine_stats.reach_time.max() < 2.0
     assert coarse_stats.success_rate == 0.0
     assert fine_stats.final_error.mean() < coarse_stats.final_error.mean()
+
+
+# --- the planner as a training-app run: algo=fuzzy_q_iteration -------------------------------------
+
+PLANNER_BASE = ["experiment=pendulum_fuzzy_q_iteration", "logger.progress=false", "logger.video=false"]
+PLANNER = [*PLANNER_BASE, "approximator.num_points=[11,11]", "eval.episodes=8"]
+
+
+def test_the_planner_run_computes_the_planning_apis_fixed_point_and_logs_like_any_run(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from rltorch.training import compose_config, train
+
+    cfg = compose_config([*PLANNER, "eval.every=100", "eval.episodes=8", "logger.surfaces_every=100"])
+    summary = train(cfg, tmp_path / "run")
+    assert summary["env_steps"] == 0 and summary["algo"] == "fuzzy_q_iteration"
+    theta = torch.load(summary["final_checkpoint"], weights_only=True)["algorithm"]["modules"]["theta"]
+    env = TorchPendulumEnv()
+    reference = fuzzy_q_iteration(env, 11, 5, 0.99, tol=1e-6)  # the planning API, by itself
+    assert summary["updates"] == int(reference.iterations)
+    torch.testing.assert_close(theta, reference.theta, rtol=0, atol=1e-4)
+    zero_torque = evaluate_zero_torque(cfg)
+    assert summary["eval"]["return_mean"] > zero_torque + 300  # swings up where doing nothing cannot
+    events = EventAccumulator(
+        str(tmp_path / "run" / "tensorboard"), size_guidance={"images": 0, "scalars": 0}
+    )
+    events.Reload()
+    assert {"values/change", "values/q_mean", "eval/return_mean"} <= set(events.Tags()["scalars"])
+    assert "surfaces/value_policy" in events.Tags()["images"]
+    change = [e.value for e in events.Scalars("values/change")]
+    assert change[-1] <= 1e-5 and change[-1] < change[0]
+    steps = [e.step for e in events.Scalars("eval/return_mean")]
+    assert steps == [*range(100, summary["updates"], 100), summary["updates"]]
+
+
+def evaluate_zero_torque(cfg) -> float:
+    from rltorch.training.builders import build_env
+    from rltorch.training.evaluation import evaluate
+
+    env = build_env(cfg.env, num_envs=cfg.eval.episodes, seed=cfg.eval.seed, discrete=True)
+    middle = cfg.env.num_actions // 2  # the action grid's 0 N m
+    result = evaluate(
+        env, lambda td: td.set("action", torch.full(td.batch_size, middle)), max_steps=200, seed=cfg.eval.seed
+    )
+    return result.return_mean
+
+
+def test_a_killed_planner_run_resumes_to_the_same_fixed_point(tmp_path, monkeypatch):
+    from rltorch.training import compose_config, loop, train
+
+    cfg = compose_config([*PLANNER, "checkpoint.every=50", "eval.every=0"])
+    reference = train(cfg, tmp_path / "reference")
+    original = loop.Run.save
+
+    def save_then_die(self):
+        path = original(self)
+        if self.counters.updates == 100:
+            raise KeyboardInterrupt
+        return path
+
+    monkeypatch.setattr(loop.Run, "save", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path / "killed")
+    monkeypatch.setattr(loop.Run, "save", original)
+    summary = train(cfg, tmp_path / "killed", resume=True)
+    assert summary["updates"] == reference["updates"] and summary["segments"] == 2
+    assert summary["eval"] == reference["eval"]
+    load = lambda s: torch.load(s["final_checkpoint"], weights_only=True)["algorithm"]["modules"]["theta"]  # noqa: E731
+    assert torch.equal(load(summary), load(reference))
+
+
+@pytest.mark.parametrize(
+    "overrides, key",
+    [
+        (["algo=fuzzy_q_iteration", "approximator=mlp"], "approximator=fuzzy"),
+        ([*PLANNER_BASE, "env=cartpole"], "model"),
+        ([*PLANNER_BASE, "algo.dtype=float16"], "algo.dtype"),
+        ([*PLANNER_BASE, "algo.tol=0"], "algo.tol"),
+        ([*PLANNER_BASE, "algo.substeps=0"], "algo.substeps"),
+        ([*PLANNER_BASE, "approximator.num_points=[1,11]"], "approximator.num_points"),
+    ],
+)
+def test_bad_planner_input_is_one_config_error_naming_it(tmp_path, overrides, key):
+    from rltorch.training import compose_config, train
+
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.").replace("[", r"\[")):
+        train(compose_config(overrides), tmp_path / "run")
+    assert not (tmp_path / "run").exists()

@@ -423,11 +423,16 @@ def test_collector_batches_are_consistent_transitions():
         collector.shutdown()
 
 
-def test_a_nan_action_is_one_clear_error():
+@pytest.mark.parametrize("name", ["pendulum", "dc_motor_pendulum", "cartpole", "cartpole_cascade", "fetch_reach"])
+def test_a_nan_action_is_one_clear_error(name):
+    from rltorch.envs import make_env
     from rltorch.errors import ConfigError
 
-    env = TorchPendulumEnv(batch_size=3, seed=0)
+    env = make_env(name, batch_size=3, seed=0)
     td = env.reset()
-    td["action"] = torch.tensor([[0.0], [float("nan")], [1.0]])
+    action = env.action_spec.zero()
+    action[1, 0] = float("nan")
+    td["action"] = action
     with pytest.raises(ConfigError, match="action must be finite"):
         env.step(td)
+    env.close()

@@ -315,6 +315,12 @@ def test_sigkill_mid_run_then_resume_finishes_the_same_run(tmp_path, algo, updat
     assert summary["updates"] == updates(total)
     steps = [h["env_steps"] for h in summary["eval_history"]]
     assert steps == sorted(set(steps)) and steps[-1] == total
+    # the values too: those of a run of the same seed that was never killed
+    reference_cfg = compose_config([*QUIET, *algo, f"train.total_steps={total}", "checkpoint.every=512"])
+    reference = train(reference_cfg, tmp_path / "reference")
+    assert _without_times(summary["eval_history"]) == _without_times(reference["eval_history"])
+    assert summary["episodes"] == reference["episodes"]
+    assert_same_parameters(summary["final_checkpoint"], reference["final_checkpoint"])
 
 
 def test_divergence_stops_cleanly_with_diverged_true(tmp_path):
@@ -407,6 +413,95 @@ def _scalar_steps(run_dir: Path) -> dict[str, list[int]]:
     }
 
 
+def _scalar_values(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar tag's (step, value) list as TensorBoard reads it back, rates per second aside."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"scalars": 0})
+    events.Reload()
+    return {
+        tag: [(e.step, e.value) for e in events.Scalars(tag)]
+        for tag in events.Tags()["scalars"]
+        if not tag.endswith("_per_s")
+    }
+
+
+def _without_times(history: list[dict]) -> list[dict]:
+    return [{key: value for key, value in entry.items() if "wall_time" not in key} for entry in history]
+
+
+def assert_same_parameters(path_a, path_b) -> None:
+    a = torch.load(path_a, weights_only=True)["algorithm"]["modules"]
+    b = torch.load(path_b, weights_only=True)["algorithm"]["modules"]
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+
+
+KILL_MOMENTS = [
+    ("save", 512),  # right after a checkpoint
+    ("learn", 704),  # between checkpoints, after points past the checkpoint were logged
+    ("learn", 320),  # before the first checkpoint
+]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["algo=cacla"],
+        ["env=cleaning_robot", "approximator=one_hot", "env.num_envs=8"],
+        ["env=cartpole_cascade", "algo=cacla", "approximator=fuzzy", "actor=fuzzy"],
+    ],
+    ids=["approx_q", "cacla", "cleaning_robot", "cascade"],
+)
+def test_a_run_killed_at_any_moment_resumes_to_the_values_of_an_uninterrupted_one(
+    tmp_path, monkeypatch, overrides
+):
+    """Every scalar's (step, value) list, the evaluations and the final parameters of a run killed
+    (and resumed) at each of KILL_MOMENTS equal those of the same seed's uninterrupted run: the
+    copies, their partial episodes and the loss window come back from the checkpoint."""
+    from rltorch.training import loop
+
+    cfg = compose_config(
+        ["experiment=smoke", "logger.progress=false", "eval.every=256", "logger.scalars_every=128"]
+        + [
+            "checkpoint.every=256",
+            "checkpoint.keep=10",
+            "train.total_steps=1024",
+            "env.max_steps=48",
+            *overrides,
+        ]
+    )
+    reference = train(cfg, tmp_path / "reference")
+    expected = _scalar_values(tmp_path / "reference")
+    assert any(values for tag, values in expected.items() if tag.startswith("train/episode"))
+    for moment, kill_step in KILL_MOMENTS:
+        method = getattr(loop.Run, moment)
+
+        def die_at(self, *args, method=method, kill_step=kill_step):
+            out = method(self, *args)
+            if self.counters.env_steps == kill_step:
+                raise KeyboardInterrupt  # what SIGKILL does to the loop, without the process boundary
+            return out
+
+        killed = tmp_path / f"killed_{moment}_{kill_step}"
+        monkeypatch.setattr(loop.Run, moment, die_at)
+        with pytest.raises(KeyboardInterrupt):
+            train(cfg, killed)
+        monkeypatch.setattr(loop.Run, moment, method)
+        stale = killed / "checkpoints" / ".step_0000000768.pt.tmp-999999999"  # a kill mid-write leaves it
+        stale.parent.mkdir(exist_ok=True)
+        stale.write_bytes(b"half a checkpoint")
+        summary = train(cfg, killed, resume=True)
+        assert not stale.exists()
+        assert _scalar_values(killed) == expected, (moment, kill_step)
+        assert _without_times(summary["eval_history"]) == _without_times(reference["eval_history"])
+        for key in ("env_steps", "updates", "episodes", "eval"):
+            assert summary[key] == reference[key], key
+        assert_same_parameters(summary["final_checkpoint"], reference["final_checkpoint"])
+
+
 def test_resume_after_the_final_checkpoint_adds_nothing(tmp_path):
     cfg = compose_config(["experiment=smoke", "logger.progress=false", "train.total_steps=1024"])
     first = train(cfg, tmp_path / "run")
@@ -420,36 +515,6 @@ def test_resume_after_the_final_checkpoint_adds_nothing(tmp_path):
     for tag, seen in steps.items():
         assert seen == sorted(set(seen)), (tag, seen)  # no step written twice, not even the final one
     assert steps["eval/return_mean"] == [1024]
-
-
-def test_a_resumed_run_logs_every_step_once_and_keeps_the_checkpoint_step(tmp_path, monkeypatch):
-    """Killed right after its checkpoint at 512: the resumed curves have the steps of an uninterrupted run."""
-    from rltorch.training import loop
-
-    common = ["experiment=smoke", "logger.progress=false", "eval.every=256", "logger.scalars_every=256"]
-    cfg = compose_config([*common, "checkpoint.every=256", "train.total_steps=1024"])
-    reference = tmp_path / "reference"
-    train(cfg, reference)
-
-    killed = tmp_path / "killed"
-    original = loop.Run.save
-
-    def save_then_die(self):
-        path = original(self)
-        if self.counters.env_steps == 512:
-            raise KeyboardInterrupt  # what SIGKILL does to the loop, without the process boundary
-        return path
-
-    monkeypatch.setattr(loop.Run, "save", save_then_die)
-    with pytest.raises(KeyboardInterrupt):
-        train(cfg, killed)
-    monkeypatch.setattr(loop.Run, "save", original)
-    (killed / "checkpoints" / ".step_0000000768.pt.tmp-999999999").write_bytes(b"half a checkpoint")
-    summary = train(cfg, killed, resume=True)
-    assert summary["env_steps"] == 1024 and summary["segments"] == 2
-    assert not list((killed / "checkpoints").glob(".*.tmp-*"))  # the stale temp file is gone
-    assert _scalar_steps(killed) == _scalar_steps(reference)
-    assert [h["env_steps"] for h in summary["eval_history"]] == [256, 512, 768, 1024]
 
 
 @pytest.mark.parametrize(

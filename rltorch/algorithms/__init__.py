@@ -15,6 +15,7 @@ ALGORITHMS: dict[str, str] = {
     "approx_q": "rltorch.algorithms.approx_q:ApproxQ",
     "actor_critic": "rltorch.algorithms.actor_critic:ActorCritic",
     "actor_critic_replay": "rltorch.algorithms.actor_critic_replay:ReplayActorCritic",
+    "fuzzy_q_iteration": "rltorch.algorithms.fuzzy_q_iteration:FuzzyQIteration",
 }
 
 

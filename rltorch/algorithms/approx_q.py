@@ -179,8 +179,13 @@ class ApproxQ(Algorithm):
         return {"q": self.loss.value_network}
 
     def value_and_action(self, observation):
-        if self.info.action_values is None:
-            return None
-        q = self.value_network.module(self.network_observation(observation))
-        value, greedy = q.max(-1)
-        return value, self.info.action_values[greedy]
+        return greedy_value_and_action(self, self.value_network, observation)
+
+
+def greedy_value_and_action(algorithm: Algorithm, value_network, observation):
+    """(max_u Q(x, u), the greedy action's value) for the surfaces; None without action values."""
+    if algorithm.info.action_values is None:
+        return None
+    q = value_network.module(algorithm.network_observation(observation))
+    value, greedy = q.max(-1)
+    return value, algorithm.info.action_values[greedy]

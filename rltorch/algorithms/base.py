@@ -48,6 +48,7 @@ class Algorithm(nn.Module):
 
     discrete_actions: ClassVar[bool] = True  # the env's action is an index (continuous envs get a grid)
     uses_actor: ClassVar[bool] = False  # reads the ``actor`` config group
+    planner: ClassVar[bool] = False  # plans with the env's model (``update`` is a sweep): no env steps
     surface_labels: ClassVar[tuple[str, str]] = ("max_u Q(x, u)", "greedy u")  # value_and_action's panels
     state_keys: ClassVar[
         tuple[str, ...]
@@ -72,7 +73,7 @@ class Algorithm(nn.Module):
         self.network_input, self.network_info = build_network_input(algo, info)
         self.gamma = check_discount(algo.gamma, "algo.gamma")
         self.reward_scale = float(algo.reward_scale)
-        self.frames_per_batch = int(algo.frames_per_batch)
+        self.frames_per_batch = int(algo.get("frames_per_batch", 0))
         self.learning_starts = int(algo.get("learning_starts", 0))
         self.updates_per_step = algo.get("updates_per_step")
         self.grad_clip = algo.get("grad_clip")

@@ -9,6 +9,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from rltorch.envs.snapshot import GeneratorEnv
 from rltorch.errors import ConfigError
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -42,9 +43,10 @@ def _as_max_steps(max_steps) -> int:
     return int(max_steps)
 
 
-class BatchedTorchEnv(EnvBase):
-    """Base of the batched pure-torch envs: ``self.rng`` seeded by ``set_seed``, shared specs, and
-    the reset of a physical ``state`` (fresh draws, or a given state with ``set_state``)."""
+class BatchedTorchEnv(GeneratorEnv, EnvBase):
+    """Base of the batched pure-torch envs: ``self.rng`` seeded by ``set_seed`` (and saved by
+    ``snapshot``), shared specs, and the reset of a physical ``state`` (fresh draws, or a given
+    state with ``set_state``)."""
 
     rng: torch.Generator
     dtype: torch.dtype

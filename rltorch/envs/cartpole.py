@@ -23,7 +23,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Composite, Unbounded
 
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
-from rltorch.errors import ConfigError, check_choice, check_positive
+from rltorch.errors import ConfigError, check_choice, check_finite_action, check_positive
 
 __all__ = ["CartPoleEnv"]
 
@@ -198,7 +198,7 @@ class CartPoleEnv(BatchedTorchEnv):
         return self._reset_output(tensordict, observation=self.observation_from_state(state), state=state)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        state, reward = self.dynamics(tensordict.get("state"), tensordict.get("action"))
+        state, reward = self.dynamics(tensordict.get("state"), check_finite_action(tensordict.get("action")))
         count = tensordict.get("step_count") + 1
         terminated = self.is_terminal(state)
         truncated = count >= self.max_steps

@@ -59,7 +59,7 @@ from rltorch.control import PID
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.envs.cartpole import CartPoleEnv
 from rltorch.envs.pendulum import StateBounds
-from rltorch.errors import ConfigError, check_positive
+from rltorch.errors import ConfigError, check_finite_action, check_positive
 
 __all__ = ["CascadeCartPoleEnv"]
 
@@ -337,7 +337,7 @@ class CascadeCartPoleEnv(BatchedTorchEnv):
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        force = tensordict.get("action")
+        force = check_finite_action(tensordict.get("action"))
         state, _ = self.plant.dynamics(tensordict.get("state"), force)
         count = tensordict.get("step_count") + 1
         x_ref = tensordict.get("x_ref")

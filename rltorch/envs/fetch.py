@@ -17,6 +17,7 @@ in torch, for relabelled goals.
 from __future__ import annotations
 
 import functools
+import json
 import os
 
 import numpy as np
@@ -25,7 +26,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from rltorch.errors import ConfigError
+from rltorch.errors import ConfigError, check_finite_action
 
 FETCH_TASKS: dict[str, str] = {
     "fetch_reach": "FetchReach",
@@ -68,7 +69,51 @@ def _gym_fetch(env_id: str, max_steps: int, render: bool, size: int):
     kwargs = {"max_episode_steps": max_steps}
     if render:
         kwargs.update(render_mode="rgb_array", width=size, height=size)
-    return gym.make(env_id, **kwargs)
+    return _snapshot_wrapper()(gym.make(env_id, **kwargs))
+
+
+@functools.cache
+def _snapshot_wrapper():
+    import gymnasium as gym
+
+    class Snapshots(gym.Wrapper):
+        """The exact state of one Fetch copy as plain data: MuJoCo's integration state (qpos,
+        qvel, act, warm start, mocap, time, ...) plus the body poses the next action reads
+        (``reset_mocap2body_xpos`` reads ``xpos``/``xquat`` before MuJoCo recomputes them), the
+        goal, the numpy generator and the time-limit counter. Works through ``vector_env.call``,
+        so in worker processes too."""
+
+        snapshot_to_load = None
+
+        def snapshot(self) -> dict:
+            import mujoco
+
+            env = self.env.unwrapped
+            spec = mujoco.mjtState.mjSTATE_INTEGRATION
+            physics = np.empty(mujoco.mj_stateSize(env.model, spec))
+            mujoco.mj_getState(env.model, env.data, physics, spec)
+            return {
+                "physics": physics,
+                "xpos": env.data.xpos.copy(),
+                "xquat": env.data.xquat.copy(),
+                "goal": np.asarray(env.goal, dtype=np.float64).copy(),
+                "rng": json.dumps(env.np_random.bit_generator.state),
+                "elapsed_steps": int(self.env.get_wrapper_attr("_elapsed_steps") or 0),
+            }
+
+        def load_snapshot(self) -> None:
+            import mujoco
+
+            snapshot, self.snapshot_to_load = self.snapshot_to_load, None
+            env = self.env.unwrapped
+            mujoco.mj_setState(env.model, env.data, snapshot["physics"], mujoco.mjtState.mjSTATE_INTEGRATION)
+            env.data.xpos[:] = snapshot["xpos"]
+            env.data.xquat[:] = snapshot["xquat"]
+            env.goal = np.asarray(snapshot["goal"]).copy()
+            env.np_random.bit_generator.state = json.loads(snapshot["rng"])
+            self.env.set_wrapper_attr("_elapsed_steps", int(snapshot["elapsed_steps"]))
+
+    return Snapshots
 
 
 class FetchEnv(EnvBase):
@@ -166,7 +211,7 @@ class FetchEnv(EnvBase):
         )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action").detach().cpu().numpy().astype(np.float64)
+        action = check_finite_action(tensordict.get("action")).detach().cpu().numpy().astype(np.float64)
         obs, reward, terminated, truncated, info = self.vector_env.step(action)
         out = self._observation(obs, info["is_success"])
         shape = (self.num_envs, 1)
@@ -183,6 +228,34 @@ class FetchEnv(EnvBase):
             batch_size=self.batch_size,
             device=self.device,
         )
+
+    # -- snapshots (exact resume) ---------------------------------------------------------------
+    def snapshot(self) -> dict:
+        """Every copy's exact state (see ``_snapshot_wrapper``), stacked: tensors and strings only."""
+        copies = self.vector_env.call("snapshot")
+        out = {
+            key: torch.as_tensor(np.stack([copy[key] for copy in copies]))
+            for key in ("physics", "xpos", "xquat", "goal", "elapsed_steps")
+        }
+        out["rng"] = [copy["rng"] for copy in copies]
+        return out
+
+    def load_snapshot(self, snapshot: dict) -> None:
+        """Puts every copy back in the state :meth:`snapshot` saved (same task and ``num_envs``)."""
+        if len(snapshot.get("rng", ())) != self.num_envs:
+            raise ConfigError(
+                f"env snapshot holds {len(snapshot.get('rng', ()))} Fetch copies; this env has {self.num_envs}"
+            )
+        copies = [
+            {
+                **{key: snapshot[key][i].numpy() for key in ("physics", "xpos", "xquat", "goal")},
+                "elapsed_steps": int(snapshot["elapsed_steps"][i]),
+                "rng": snapshot["rng"][i],
+            }
+            for i in range(self.num_envs)
+        ]
+        self.vector_env.set_attr("snapshot_to_load", copies)
+        self.vector_env.call("load_snapshot")
 
     # -- models and rendering -------------------------------------------------------------------
     def reward_function(self):

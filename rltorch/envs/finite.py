@@ -13,11 +13,12 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from rltorch.envs.snapshot import GeneratorEnv
 from rltorch.errors import ConfigError, check_action_index
 from rltorch.mdp import FiniteMDP
 
 
-class FiniteMDPEnv(EnvBase):
+class FiniteMDPEnv(GeneratorEnv, EnvBase):
     """N independent copies of a finite MDP, sampled from its transition model."""
 
     def __init__(
@@ -43,8 +44,8 @@ class FiniteMDPEnv(EnvBase):
         self.max_steps = max_steps
         starts = mdp.start_states
         self.start_states = torch.nonzero(mdp.nonterminal).squeeze(-1) if starts is None else starts.long()
-        self._generator = torch.Generator()
-        self._generator.manual_seed(0 if seed is None else int(seed))
+        self.rng = torch.Generator()
+        self.rng.manual_seed(0 if seed is None else int(seed))
         shape = self.batch_size
         self.observation_spec = Composite(
             state=Categorical(n=mdp.num_states, shape=shape, dtype=torch.long),
@@ -62,7 +63,7 @@ class FiniteMDPEnv(EnvBase):
         )
 
     def _set_seed(self, seed: int | None):
-        self._generator.manual_seed(0 if seed is None else int(seed))
+        self.rng.manual_seed(0 if seed is None else int(seed))
 
     def _observe(self, state, step_count, **extra) -> TensorDict:
         return TensorDict(
@@ -87,7 +88,7 @@ class FiniteMDPEnv(EnvBase):
             if int(state.min()) < 0 or int(state.max()) >= self.mdp.num_states:
                 raise ConfigError(f"state must be in 0..{self.mdp.num_states - 1}")
         else:
-            draw = torch.randint(len(self.start_states), self.batch_size, generator=self._generator)
+            draw = torch.randint(len(self.start_states), self.batch_size, generator=self.rng)
             state = self.start_states[draw]
         step_count = torch.zeros(self.batch_size + (1,), dtype=torch.long)
         done = self.mdp.terminal[state].unsqueeze(-1)
@@ -99,7 +100,7 @@ class FiniteMDPEnv(EnvBase):
         state = tensordict.get("state")
         action = tensordict.get("action").reshape(self.batch_size)
         check_action_index(action, self.mdp.num_actions)
-        next_state, reward, terminated = self.mdp.sample(state, action, generator=self._generator)
+        next_state, reward, terminated = self.mdp.sample(state, action, generator=self.rng)
         step_count = tensordict.get("step_count") + 1
         terminated = terminated.unsqueeze(-1)
         truncated = torch.zeros_like(terminated)

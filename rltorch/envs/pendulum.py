@@ -27,7 +27,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Composite, Unbounded
 
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
-from rltorch.errors import ConfigError, check_positive
+from rltorch.errors import ConfigError, check_finite_action, check_positive
 
 __all__ = ["DCMotorPendulumEnv", "StateBounds", "TorchPendulumEnv", "angle_normalize"]
 
@@ -127,11 +127,7 @@ class _BatchedPendulum(BatchedTorchEnv):
         return self._reset_output(tensordict, observation=self.observation_from_state(state), state=state)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action")
-        if not bool(torch.isfinite(action).all()):
-            raise ConfigError(
-                f"action must be finite, got {action[~torch.isfinite(action)][:3].tolist()} among the copies"
-            )
+        action = check_finite_action(tensordict.get("action"))
         state, reward = self.dynamics(tensordict.get("state"), action)
         count = tensordict.get("step_count") + 1
         truncated = count >= self.max_steps

@@ -48,11 +48,13 @@ from rltorch.planning.dp import PlanningResult, _check_budget, _Monitor
 
 __all__ = [
     "DC_MOTOR_START_SEED",
+    "FuzzyBackup",
     "PENDULUM_EVAL_SEED",
     "FuzzyQResult",
     "SwingUpStats",
     "dc_motor_starts",
     "dc_motor_swing_up",
+    "fuzzy_backup",
     "fuzzy_memberships",
     "fuzzy_q_iteration",
     "pendulum_twin_returns",
@@ -241,6 +243,85 @@ class FuzzyQResult(PlanningResult):
         return self.actions[self.greedy_index(state)]
 
 
+@dataclass
+class FuzzyBackup:
+    """The model half of fuzzy Q-iteration, evaluated once: for every core x_i and action u, the
+    (at most 4) cores j around f^k(x_i, u) and their memberships phi_j, ``index`` / ``weight``
+    [N, M, K], the decision's reward r [N, M] and its discount gamma^k. Calling it is one sweep
+    (:meth:`__call__`); :func:`fuzzy_q_iteration` sweeps to convergence, the training app's
+    ``algo=fuzzy_q_iteration`` one sweep per update."""
+
+    grid: FuzzyGrid
+    actions: torch.Tensor  # [M, a]
+    index: torch.Tensor  # [N, M, K] successor cores
+    weight: torch.Tensor  # [N, M, K] their memberships (sum to 1)
+    reward: torch.Tensor  # [N, M]
+    gamma: float
+    substeps: int
+
+    @property
+    def discount(self) -> float:
+        return self.gamma**self.substeps
+
+    def __call__(self, theta: torch.Tensor) -> torch.Tensor:
+        """theta_{i,u} <- r(x_i, u) + gamma^k max_u' sum_j phi_j(f^k(x_i, u)) theta_{j,u'}: [N, M] -> [N, M]."""
+        q_next = (self.weight.unsqueeze(-1) * theta[self.index]).sum(-2)  # [N, M, K, M'] -> [N, M, M']
+        return self.reward + self.discount * q_next.amax(-1)
+
+    @staticmethod
+    def change(theta: torch.Tensor, new: torch.Tensor) -> torch.Tensor:
+        """The stopping statistic: max |new - theta| / max(1, max |new|)."""
+        return (new - theta).abs().amax() / new.abs().amax().clamp_min(1.0)
+
+
+def fuzzy_backup(
+    model,
+    grid: FuzzyGrid | int | Sequence[int],
+    actions: int | Sequence[float] | torch.Tensor,
+    gamma: float,
+    *,
+    substeps: int = 1,
+    dtype: torch.dtype = torch.float32,
+) -> FuzzyBackup:
+    """Evaluates ``model`` at every core and action (``substeps`` steps of f with the action held)
+    and returns the sparse backup (arguments as in :func:`fuzzy_q_iteration`)."""
+    grid = _build_grid(model, grid)
+    dtype = _check_dtype(dtype)
+    gamma = _check_gamma(gamma)
+    substeps = _check_substeps(substeps)
+    dynamics = _dynamics(model)
+    action_values = _build_actions(model, actions, dtype)
+    num_cores, num_actions = grid.num_features, action_values.shape[0]
+    cores = _cores(grid, dtype)
+    state = cores.unsqueeze(1).expand(num_cores, num_actions, grid.in_dim).reshape(-1, grid.in_dim)
+    action = (
+        action_values.unsqueeze(0).expand(num_cores, *action_values.shape).reshape(-1, action_values.shape[1])
+    )
+    reward = torch.zeros(state.shape[0], dtype=dtype)
+    with torch.no_grad():
+        for step in range(substeps):
+            state, step_reward = dynamics(state, action)
+            if state.shape[-1:] != (grid.in_dim,):
+                raise ConfigError(
+                    f"model's next state must have last dimension {grid.in_dim} (the grid's), "
+                    f"got shape {tuple(state.shape)}"
+                )
+            reward = reward + gamma**step * step_reward.reshape(-1).to(dtype)
+    index, weight = fuzzy_memberships(grid, state.to(dtype), dtype)
+    reward = reward.reshape(num_cores, num_actions)
+    if not bool(torch.isfinite(reward).all()):
+        raise ConfigError("model rewards must be finite at every core and action")
+    return FuzzyBackup(
+        grid=grid,
+        actions=action_values,
+        index=index.reshape(num_cores, num_actions, -1),
+        weight=weight.reshape(num_cores, num_actions, -1),
+        reward=reward,
+        gamma=gamma,
+        substeps=substeps,
+    )
+
+
 def fuzzy_q_iteration(
     model,
     grid: FuzzyGrid | int | Sequence[int],
@@ -270,14 +351,10 @@ def fuzzy_q_iteration(
     max(1, max |theta|), is <= ``tol`` (the criterion of :func:`sample_based_q_iteration`;
     the distance to the fixed point is then at most gamma^k / (1 - gamma^k) times that).
     """
-    grid = _build_grid(model, grid)
-    dtype = _check_dtype(dtype)
-    gamma = _check_gamma(gamma)
-    substeps = _check_substeps(substeps)
     _check_budget(tol, max_iterations, bound)
-    dynamics = _dynamics(model)
-    action_values = _build_actions(model, actions, dtype)
-    num_cores, num_actions = grid.num_features, action_values.shape[0]
+    started = time.perf_counter()
+    backup = fuzzy_backup(model, grid, actions, gamma, substeps=substeps, dtype=dtype)
+    grid, dtype, num_cores, num_actions = backup.grid, backup.reward.dtype, *backup.reward.shape
     if theta0 is not None:
         theta0 = torch.as_tensor(theta0)
         if theta0.shape != (num_cores, num_actions):
@@ -285,30 +362,6 @@ def fuzzy_q_iteration(
                 f"theta0 must have shape [num_cores={num_cores}, num_actions={num_actions}], "
                 f"got {tuple(theta0.shape)}"
             )
-
-    started = time.perf_counter()
-    cores = _cores(grid, dtype)
-    state = cores.unsqueeze(1).expand(num_cores, num_actions, grid.in_dim).reshape(-1, grid.in_dim)
-    action = (
-        action_values.unsqueeze(0).expand(num_cores, *action_values.shape).reshape(-1, action_values.shape[1])
-    )
-    reward = torch.zeros(state.shape[0], dtype=dtype)
-    with torch.no_grad():
-        for step in range(substeps):
-            state, step_reward = dynamics(state, action)
-            if state.shape[-1:] != (grid.in_dim,):
-                raise ConfigError(
-                    f"model's next state must have last dimension {grid.in_dim} (the grid's), "
-                    f"got shape {tuple(state.shape)}"
-                )
-            reward = reward + gamma**step * step_reward.reshape(-1).to(dtype)
-    index, weight = fuzzy_memberships(grid, state.to(dtype), dtype)
-    index = index.reshape(num_cores, num_actions, -1)
-    weight = weight.reshape(num_cores, num_actions, -1)
-    reward = reward.reshape(num_cores, num_actions)
-    if not bool(torch.isfinite(reward).all()):
-        raise ConfigError("model rewards must be finite at every core and action")
-    discount = gamma**substeps
     model_seconds = time.perf_counter() - started
 
     theta = torch.zeros(num_cores, num_actions, dtype=dtype) if theta0 is None else theta0.to(dtype).clone()
@@ -317,10 +370,8 @@ def fuzzy_q_iteration(
     change = torch.tensor(float("inf"))
     with torch.no_grad():
         for iteration in range(1, int(max_iterations) + 1):
-            # [N, M, K, M'] successor-core parameters -> Q(f(x_i, u), u') -> max over u'.
-            q_next = (weight.unsqueeze(-1) * theta[index]).sum(-2)
-            new = reward + discount * q_next.amax(-1)
-            change = ((new - theta).abs().amax() / new.abs().amax().clamp_min(1.0)).reshape(1)
+            new = backup(theta)
+            change = backup.change(theta, new).reshape(1)
             theta = monitor.step_members(
                 member, theta.unsqueeze(-1), new.unsqueeze(-1), iteration, change
             ).squeeze(-1)
@@ -335,9 +386,9 @@ def fuzzy_q_iteration(
         monitor.diverged.reshape(()),
         monitor.diverged_at.reshape(()),
         grid=grid,
-        actions=action_values,
-        gamma=gamma,
-        substeps=substeps,
+        actions=backup.actions,
+        gamma=backup.gamma,
+        substeps=backup.substeps,
         seconds=seconds,
         model_seconds=model_seconds,
         change=float(change.reshape(-1)[0]),

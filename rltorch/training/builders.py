@@ -95,6 +95,9 @@ class EnvInfo:
     goal_reward: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None  # r(achieved, desired)
     has_success: bool = False  # the env writes ``is_success``
     observation_key: str = "observation"  # what the networks read (NETWORK_INPUT behind a NetworkInput)
+    model: Callable | None = (
+        None  # dynamics(state, action) -> (next_state, reward): never-terminating torch plants (planners)
+    )
 
     @property
     def action_dim(self) -> int:
@@ -255,6 +258,9 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
         goal_dim=goal_dim,
         goal_reward=base.reward_function() if goal_dim and hasattr(base, "reward_function") else None,
         has_success="is_success" in observation_keys,
+        model=base.dynamics
+        if state is not None and hasattr(base, "dynamics") and not hasattr(base, "is_terminal")
+        else None,
     )
 
 

@@ -170,6 +170,22 @@ class ReplayActorCriticConfig:
 
 
 @dataclass
+class FuzzyQIterationConfig:
+    """Fuzzy Q-iteration (deck 000 slides 22, 38-40): a planner. The Q of ``approximator=fuzzy``
+    (theta_{i,u} at the cores x_i) is computed from the env's own model by sweeps of the averaging
+    backup theta_{i,u} <- r(x_i, u) + gamma^k max_u' sum_j phi_j(f^k(x_i, u)) theta_{j,u'}; no env
+    steps. The step of its logs, evaluations and checkpoints is the sweep count."""
+
+    name: str = "fuzzy_q_iteration"
+    gamma: float = 0.99  # discount per model step
+    reward_scale: float = 1.0  # plan on r * reward_scale
+    substeps: int = 1  # model steps per decision (the action held k steps; evaluation decides every step)
+    tol: float = 1e-6  # stop when max |theta_new - theta| / max(1, max |theta_new|) <= tol
+    max_sweeps: int = 20_000  # stop after this many sweeps at the latest
+    dtype: str = "float32"  # float32 | float64: the precision of the planning iterate
+
+
+@dataclass
 class ApproximatorConfig:
     name: str = MISSING  # mlp | averaging_mlp | rbf | fuzzy | cmac | one_hot
     init: str = "zeros"  # head theta init: zeros | uniform | normal
@@ -299,6 +315,7 @@ ALGORITHM_SCHEMAS: dict[str, type] = {
     "approx_q": ApproxQConfig,
     "actor_critic": ActorCriticConfig,
     "actor_critic_replay": ReplayActorCriticConfig,
+    "fuzzy_q_iteration": FuzzyQIterationConfig,
 }
 
 APPROXIMATOR_SCHEMAS: dict[str, type[ApproximatorConfig]] = {
@@ -432,6 +449,9 @@ VALUE_RULES: dict[str, tuple] = {
     "random_prob": _UNIT,
     "num_threads": _AT_LEAST_1,
     "seed": _AT_LEAST_0,
+    "substeps": _AT_LEAST_1,
+    "tol": _POSITIVE,
+    "max_sweeps": _AT_LEAST_1,
 }
 
 
@@ -459,6 +479,7 @@ CHOICE_RULES: dict[str, tuple[str, ...]] = {
     "init": _choices.INITS,
     "actor_squash": _choices.SQUASHES,
     "backend": _choices.COLLECTOR_BACKENDS,
+    "dtype": _choices.DTYPES,
 }
 FREE_TEXT = ("name", "experiment", "device", "resume", "ray_address")  # checked where they are used
 

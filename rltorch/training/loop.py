@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf, open_dict
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -157,12 +157,45 @@ def _ray_collector(cfg, parts: Parts, env_kwargs: dict, common: dict):
     )
 
 
+def collection_state(cfg, collector, env: TransformedEnv) -> dict | None:
+    """What an exact resume needs besides the algorithm: the local collector's carrier (every
+    copy's observation, physical state, step count and trajectory id between two batches; TorchRL's
+    ``Collector.state_dict`` leaves it out), the trajectory counter, the env's own state
+    (``snapshot()``: its generator and buffers, or every Fetch copy's MuJoCo state) and its
+    transforms' state. None where the copies live in other processes (``collector.backend=async |
+    ray``) or the env cannot snapshot itself (``gym_pendulum``): such runs restart their copies."""
+    base = env.base_env
+    if cfg.collector.backend != "local" or not hasattr(base, "snapshot"):
+        return None
+    return {
+        "carrier": collector._carrier.to_dict(),
+        "traj_pool": collector._traj_pool.state_dict() if collector.track_traj_ids else None,
+        "env": base.snapshot(),
+        "transforms": dict(env.transform.state_dict()),
+    }
+
+
+def restore_collection(collector, env: TransformedEnv, state: dict) -> None:
+    """Puts :func:`collection_state` back into a freshly built local collector and env."""
+    env.base_env.load_snapshot(state["env"])
+    env.transform.load_state_dict(state["transforms"])
+    carrier = TensorDict(state["carrier"], batch_size=env.batch_size, device=collector._carrier.device)
+    missing = set(collector._carrier.keys(True, True)) - set(carrier.keys(True, True))
+    if missing:
+        raise ConfigError(
+            f"the checkpoint's collector state lacks {sorted(map(str, missing))}: it was written by another env"
+        )
+    collector._carrier.update(carrier)
+    if state["traj_pool"] is not None and collector.track_traj_ids:
+        collector._traj_pool.load_state_dict(state["traj_pool"])
+
+
 def check_config(cfg) -> None:
     """Every numeric key against its rule (:func:`validate_values`), then what spans several keys or
     needs torch; each failure is one ConfigError naming the key."""
     validate_values(cfg)
     algo = cfg.algo
-    if int(algo.frames_per_batch) % int(cfg.env.num_envs):
+    if algo.get("frames_per_batch") is not None and int(algo.frames_per_batch) % int(cfg.env.num_envs):
         raise ConfigError(
             f"algo.frames_per_batch ({algo.frames_per_batch}) must be a positive multiple of env.num_envs "
             f"({cfg.env.num_envs})"
@@ -212,6 +245,10 @@ class Counters:
     def as_dict(self) -> dict:
         return dict(self.__dict__)
 
+    def step(self, planner: bool) -> int:
+        """The x-axis of logs, evaluations and checkpoints: env steps, or a planner's sweeps."""
+        return self.updates if planner else self.env_steps
+
 
 class Run:
     """One run's mutable state and the actions the loop takes on it."""
@@ -230,22 +267,30 @@ class Run:
         self.eval_history = eval_history
         self.segment_start = time.perf_counter()
         self.segment_eval_time = 0.0
+        self.planner = bool(parts.algorithm.planner)
         self.rate_clock = (time.perf_counter(), counters.env_steps, counters.updates)
         self.window: dict[str, torch.Tensor] = {}
         self.window_counts: dict[str, int] = {}
         self.last_eval: dict | None = None  # return_mean, return_std, episodes of the newest evaluation
         self.last_eval_step = -1
         # everything due at a checkpoint's step was logged before the checkpoint was written
-        self.last_scalars_step = self.last_surfaces_step = counters.env_steps if counters.env_steps else -1
-        if eval_history and eval_history[-1]["env_steps"] == counters.env_steps:
+        self.last_scalars_step = self.last_surfaces_step = self.step if self.step else -1
+        key = "updates" if self.planner else "env_steps"
+        if eval_history and eval_history[-1][key] == self.step:
             newest = eval_history[-1]
-            self.last_eval_step = counters.env_steps
+            self.last_eval_step = self.step
             self.last_eval = {key: newest[key] for key in EvalResult.KEYS if key in newest}
         self.diverged: dict | None = None
+        self.collector = None  # set by the loop once built
+        self.final_collection: dict | None = None
         self.trainable = [p for p in parts.algorithm.parameters() if p.requires_grad]
         shape = parts.env.batch_size
         self.episode_return = torch.zeros(shape)
         self.episode_length = torch.zeros(shape, dtype=torch.long)
+
+    @property
+    def step(self) -> int:
+        return self.counters.step(self.planner)
 
     # -- time -----------------------------------------------------------------------------------
     def wall_time(self) -> float:
@@ -317,16 +362,16 @@ class Run:
 
     # -- logging --------------------------------------------------------------------------------
     def log_scalars(self) -> None:
-        if self.counters.env_steps == self.last_scalars_step:
+        if self.step == self.last_scalars_step:
             return
-        self.last_scalars_step = self.counters.env_steps
+        self.last_scalars_step = self.step
         now, steps0, updates0 = self.rate_clock
         elapsed = max(time.perf_counter() - now, 1e-9)
-        step = self.counters.env_steps
+        step = self.step
         algorithm = self.parts.algorithm
         values = {
             **algorithm.scalars(),
-            "charts/env_steps_per_s": (step - steps0) / elapsed,
+            "charts/env_steps_per_s": (self.counters.env_steps - steps0) / elapsed,
             "charts/updates_per_s": (self.counters.updates - updates0) / elapsed,
         }
         networks = algorithm.networks()
@@ -347,18 +392,18 @@ class Run:
         self.rate_clock = (time.perf_counter(), step, self.counters.updates)
 
     def log_surfaces(self) -> None:
-        if self.counters.env_steps == self.last_surfaces_step:
+        if self.step == self.last_surfaces_step:
             return
-        self.last_surfaces_step = self.counters.env_steps
+        self.last_surfaces_step = self.step
         figure = surface_figure(
             self.parts,
-            title=f"{self.parts.info.name}, step {self.counters.env_steps}",
+            title=f"{self.parts.info.name}, {'sweep' if self.planner else 'step'} {self.step}",
             device=self.cfg.train.device,
         )
         if figure is not None:
             from rltorch.plots import figure_to_array
 
-            self.logger.image("surfaces/value_policy", figure_to_array(figure), self.counters.env_steps)
+            self.logger.image("surfaces/value_policy", figure_to_array(figure), self.step)
 
     # -- evaluation -----------------------------------------------------------------------------
     def evaluate(self, *, video: bool = False) -> EvalResult:
@@ -371,7 +416,7 @@ class Run:
             seed=self.cfg.eval.seed,
             keep_observations=video and render is not None,
         )
-        step = self.counters.env_steps
+        step = self.step
         values = {
             "eval/return_mean": result.return_mean,
             "eval/return_std": result.return_std,
@@ -392,7 +437,7 @@ class Run:
         self.last_eval, self.last_eval_step = result.as_dict(), step
         self.eval_history.append(
             {
-                "env_steps": step,
+                "env_steps": self.counters.env_steps,
                 "updates": self.counters.updates,
                 "wall_time_s": round(self.wall_time(), 3),
                 "train_wall_time_s": round(self.wall_time() - self.eval_time(), 3),
@@ -451,18 +496,47 @@ class Run:
         counters = Counters(**self.counters.as_dict())
         counters.wall_time_s = self.wall_time()
         counters.eval_wall_time_s = self.eval_time()
+        if self.collector is None:
+            collection = self.final_collection
+        else:
+            collection = collection_state(self.cfg, self.collector, parts.env)
         return {
             "counters": counters.as_dict(),
             "fingerprint": fingerprint(self.cfg),
             "algorithm": parts.algorithm.checkpoint_state(),
             "rng": {"torch": torch.get_rng_state()},
             "eval_history": list(self.eval_history),
+            "collection": collection,
+            "in_progress": {
+                "episode_return": self.episode_return.clone(),
+                "episode_length": self.episode_length.clone(),
+                "window": {key: torch.as_tensor(value) for key, value in self.window.items()},
+                "window_counts": dict(self.window_counts),
+            },
         }
+
+    def resume_collection(self, state: dict) -> bool:
+        """After the collector is built: the copies, the partial episodes, the loss window and
+        torch's generator as they were at the checkpoint; False (copies restart fresh, their
+        partial episodes are dropped) where the checkpoint holds no collection state."""
+        collection = state.get("collection")
+        if collection is not None and collection_state(self.cfg, self.collector, self.parts.env) is not None:
+            restore_collection(self.collector, self.parts.env, collection)
+            progress = state["in_progress"]
+            self.episode_return = progress["episode_return"].clone()
+            self.episode_length = progress["episode_length"].clone()
+            self.window = dict(progress["window"])
+            self.window_counts = dict(progress["window_counts"])
+            restored = True
+        else:
+            restored = False
+        torch.set_rng_state(state["rng"]["torch"])  # after the collector's construction drew from it
+        return restored
 
     def save(self) -> Path:
         self.logger.flush()
         directory = self.run_dir / CHECKPOINT_DIR
-        path = ckpt.save_checkpoint(ckpt.checkpoint_path(directory, self.counters.env_steps), self.state())
+        path = ckpt.save_checkpoint(ckpt.checkpoint_path(directory, self.step), self.state())
         ckpt.prune_checkpoints(directory, self.cfg.checkpoint.keep)
         return path
 
@@ -668,32 +742,39 @@ def _train_locked(cfg, run_dir, state, latest, parts, counters, eval_history, re
 
     # A resumed run purges what was logged after its checkpoint (everything at the checkpoint's
     # step was written before the checkpoint), a run resumed without one purges everything.
-    purge_step = (counters.env_steps + 1 if state is not None else 0) if resume else None
+    step = counters.step(parts.algorithm.planner)
+    purge_step = (step + 1 if state is not None else 0) if resume else None
     logger = RunLogger(
         run_dir,
         tensorboard=cfg.logger.tensorboard,
         progress=cfg.logger.progress,
-        total_steps=int(cfg.train.total_steps),
-        initial_steps=counters.env_steps,
+        total_steps=int(cfg.algo.max_sweeps if parts.algorithm.planner else cfg.train.total_steps),
+        initial_steps=step,
         purge_step=purge_step,
     )
-    if counters.env_steps == 0:
+    if step == 0:
         logger.text("config", config_markdown(cfg))
     run = Run(cfg, run_dir, parts, logger, counters, eval_history)
-    if state is not None:
-        log.info("resumed %s at env step %d (update %d)", run_dir, counters.env_steps, counters.updates)
-    summary = _loop(run)
+    summary = (_plan if run.planner else _loop)(run, state)
     logger.close()
     write_json_atomic(summary_path, summary)
     return summary
 
 
-def _loop(run: Run) -> dict:
+def _loop(run: Run, state: dict | None = None) -> dict:
     cfg, parts, counters = run.cfg, run.parts, run.counters
     algorithm = parts.algorithm
     total_steps = int(cfg.train.total_steps)
     random_frames = max(algorithm.learning_starts - counters.env_steps, 0)
-    collector = build_collector(cfg, parts, random_frames=random_frames)
+    collector = run.collector = build_collector(cfg, parts, random_frames=random_frames)
+    if state is not None:
+        exact = run.resume_collection(state)
+        log.info("resumed %s at env step %d (update %d)", run.run_dir, counters.env_steps, counters.updates)
+        if not exact:
+            run.logger.note(
+                f"resume: env {parts.info.name!r} with collector.backend={cfg.collector.backend} saves no "
+                f"copy state, so the copies restart and their episodes in progress are dropped"
+            )
     remote = cfg.collector.backend == "ray"  # the async collector syncs before every batch itself
     stop_return = cfg.train.stop_return
     stop_success = cfg.train.get("stop_success_rate")
@@ -703,18 +784,7 @@ def _loop(run: Run) -> dict:
         )
     stopped_early = False
     time_limit = cfg.train.get("time_limit_s")
-    every = {
-        key: int(OmegaConf.select(cfg, key))
-        for key in (
-            "logger.scalars_every",
-            "logger.histograms_every",
-            "logger.surfaces_every",
-            "logger.video_every",
-            "eval.every",
-            "checkpoint.every",
-        )
-    }
-    video_on = bool(cfg.logger.video)
+    every = _schedules(cfg)
     try:
         for batch in collector if counters.env_steps < total_steps else ():
             if batch.ndim > 2:  # RayCollector stacks its actors' batches: [actors, copies, T] -> [copies, T]
@@ -737,18 +807,8 @@ def _loop(run: Run) -> dict:
             step = counters.env_steps
             if run.diverged is not None:
                 break
-            if _due(step, previous, every["logger.scalars_every"]):
-                run.log_scalars()
-            if _due(step, previous, every["logger.histograms_every"]):
-                for name, module in algorithm.networks().items():
-                    run.logger.histograms(module, step, prefix=f"params/{name}")
-            if _due(step, previous, every["logger.surfaces_every"]):
-                eval_start = time.perf_counter()
-                run.log_surfaces()
-                run.segment_eval_time += time.perf_counter() - eval_start
-            if _due(step, previous, every["eval.every"]) and step < total_steps:
-                video = video_on and _due(step, previous, every["logger.video_every"])
-                result = run.evaluate(video=video)
+            result = _periodic(run, step, previous, every, evaluate=step < total_steps)
+            if result is not None:
                 if stop_return is not None and result.return_mean >= float(stop_return):
                     stopped_early = True
                 if stop_success is not None and result.success_rate >= float(stop_success):
@@ -769,12 +829,82 @@ def _loop(run: Run) -> dict:
                 break
             if _due(step, previous, every["checkpoint.every"]):
                 run.save()
+        run.final_collection = collection_state(cfg, collector, parts.env)  # for the final checkpoint
+        run.collector = None
     finally:
         collector.shutdown()
         # TorchRL's multi-process collectors hand their workers' threads back to this process on
         # shutdown (2 here instead of train.num_threads: 13 ms updates became 790 ms beside a busy core)
         torch.set_num_threads(int(cfg.train.num_threads))
 
+    return _finish(run, stopped_early)
+
+
+def _schedules(cfg) -> dict[str, int]:
+    keys = (
+        "logger.scalars_every",
+        "logger.histograms_every",
+        "logger.surfaces_every",
+        "logger.video_every",
+        "eval.every",
+        "checkpoint.every",
+    )
+    return {key: int(OmegaConf.select(cfg, key)) for key in keys}
+
+
+def _periodic(
+    run: Run, step: int, previous: int, every: dict[str, int], *, evaluate: bool
+) -> EvalResult | None:
+    """The scalars, histograms, surfaces and evaluation due in (previous, step]; the evaluation's result."""
+    if _due(step, previous, every["logger.scalars_every"]):
+        run.log_scalars()
+    if _due(step, previous, every["logger.histograms_every"]):
+        for name, module in run.parts.algorithm.networks().items():
+            run.logger.histograms(module, step, prefix=f"params/{name}")
+    if _due(step, previous, every["logger.surfaces_every"]):
+        eval_start = time.perf_counter()
+        run.log_surfaces()
+        run.segment_eval_time += time.perf_counter() - eval_start
+    if evaluate and _due(step, previous, every["eval.every"]):
+        video = bool(run.cfg.logger.video) and _due(step, previous, every["logger.video_every"])
+        return run.evaluate(video=video)
+    return None
+
+
+def _plan(run: Run, state: dict | None = None) -> dict:
+    """A planner's run (``algo=fuzzy_q_iteration``): sweeps of its model backup where learners
+    collect batches, until its ``converged`` or ``algo.max_sweeps``; logs, evaluations and
+    checkpoints fall on sweep counts. Resumes from a checkpoint's theta like any run."""
+    cfg, counters, algorithm = run.cfg, run.counters, run.parts.algorithm
+    if state is not None:
+        log.info("resumed %s at sweep %d", run.run_dir, counters.updates)
+    max_sweeps = int(cfg.algo.max_sweeps)
+    every = _schedules(cfg)
+    while counters.updates < max_sweeps and not algorithm.converged:
+        previous = counters.updates
+        run.learn(None, 1)
+        step = counters.updates
+        if run.diverged is not None:
+            break
+        _periodic(run, step, previous, every, evaluate=step < max_sweeps and not algorithm.converged)
+        if run.logger.bar is not None:
+            run.logger.advance(1, change=f"{float(algorithm.change):.1e}")
+        if algorithm.converged or step >= max_sweeps:
+            break
+        if _due(step, previous, every["checkpoint.every"]):
+            run.save()
+    if algorithm.converged:
+        run.logger.note(
+            f"converged after {counters.updates} sweeps (change {float(algorithm.change):.2e} <= algo.tol)"
+        )
+    else:
+        run.logger.note(f"stopped at algo.max_sweeps={max_sweeps} (change {float(algorithm.change):.2e})")
+    return _finish(run, False)
+
+
+def _finish(run: Run, stopped_early: bool) -> dict:
+    """The final evaluation, scalars, surfaces and checkpoint (none after divergence); the summary."""
+    cfg, counters = run.cfg, run.counters
     if run.diverged is not None:
         message = (
             f"diverged at env step {run.diverged['env_steps']} (update {run.diverged['updates']}): "
@@ -782,7 +912,7 @@ def _loop(run: Run) -> dict:
         )
         run.logger.warn(message)
     final_checkpoint = None
-    if run.last_eval is None or run.last_eval_step != counters.env_steps:
+    if run.last_eval is None or run.last_eval_step != run.step:
         run.evaluate(video=bool(cfg.logger.video))
     if run.diverged is None:
         run.log_scalars()
