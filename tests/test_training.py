@@ -8,6 +8,7 @@ multirun). Every run is seeded and short.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -138,6 +139,19 @@ def test_tensorboard_tags(tmp_path):
     assert video.width >= 240 and video.height >= 240  # big enough to watch
     assert any(t.startswith("params/") for t in tags["histograms"])
     assert "config/text_summary" in tags["tensors"]
+
+
+def test_a_grid_covers_the_configured_state_box():
+    from rltorch.training.builders import build_q_network
+
+    cfg = compose_config(
+        ["approximator=fuzzy", "approximator.state_low=[-3,-20]", "approximator.state_high=[3,20]"]
+    )
+    env = build_env(cfg.env, seed=0, discrete=True)
+    grid = build_q_network(cfg.approximator, env_info(cfg.env, env)).module.features.base
+    assert grid.low.tolist() == [-3.0, -20.0] and grid.high.tolist() == [3.0, 20.0]
+    default = build_q_network(compose_config(["approximator=fuzzy"]).approximator, env_info(cfg.env, env))
+    assert default.module.features.base.high.tolist() == pytest.approx([math.pi, 8.0])
 
 
 @pytest.mark.parametrize(
@@ -558,6 +572,9 @@ BAD_INPUTS = [
     ("approximator=rbf approximator.num_centers=[0,5]", "approximator.num_centers"),
     ("approximator=fuzzy approximator.num_points=[1,5]", "approximator.num_points"),
     ("approximator=cmac approximator.tilings=0", "approximator.tilings"),
+    ("approximator=fuzzy approximator.state_low=[-3,-20,0]", "approximator.state_low"),
+    ("approximator=fuzzy approximator.state_low=[0,30]", "approximator.state_low"),
+    ("approximator=rbf approximator.state_high=[3,inf]", "approximator.state_high"),
     ("approximator=averaging_mlp approximator.temperature=0", "approximator.temperature"),
     ("train.device=cuda", "train.device"),
     ("train.device=banana", "train.device"),
@@ -704,3 +721,25 @@ def test_one_writer_per_run_directory_and_a_dead_writers_lock_is_taken_over(tmp_
     longer = compose_config([*QUIET, f"train.total_steps={killed_at + 512}"])
     summary = train(longer, run_dir, resume=True)
     assert summary["env_steps"] == killed_at + 512
+
+
+@pytest.mark.parametrize("period", [1, 3])
+def test_a_hard_target_is_copied_every_target_period_updates(period):
+    from rltorch.algorithms.approx_q import build_loss, build_target_updater
+
+    cfg = compose_config(["algo.target_update=hard", f"algo.target_period={period}"])
+    env = build_env(cfg.env, seed=0, discrete=True)
+    from rltorch.training.builders import build_q_network
+
+    loss = build_loss(cfg.algo, build_q_network(cfg.approximator, env_info(cfg.env, env)))
+    updater = build_target_updater(cfg.algo, loss)
+    online = loss.value_network_params.flatten_keys()
+    target = loss.target_value_network_params.flatten_keys()
+    key = next(iter(online.keys()))
+    copied = []
+    for _ in range(3 * period):
+        with torch.no_grad():
+            online[key].add_(1.0)
+        updater.step()
+        copied.append(bool(torch.equal(target[key], online[key])))
+    assert copied == [(update % period == 0) for update in range(1, 3 * period + 1)]

@@ -1,13 +1,15 @@
 # @package _global_
 # Deck 000's Gaussian-exploration actor-critic (CACLA's actor rule) swinging up the DC-motor
 # pendulum (Ts = 5 ms, |u| <= 3 V, gamma 0.98): 15 x 15 fuzzy (triangular) actor h(x) and critic
-# V(x), 256 copies from random starts, TD(lambda = 0.95) over 4 steps per copy per update, Adam
-# 0.1, sigma 0.5 -> 0.05 of the half-range (1.5 V -> 0.15 V) linearly over the 4M env steps.
-# Measured (scripts/bench_dc_motor_actor_critic.py, 100 unseen starts near hanging down, success
-# = |theta| < 0.1 rad and |thetadot| < 1 rad/s by 3 s and kept to 5 s): every seed swings up and
-# holds near upright, but the learned mean policy keeps a steady offset of 0.07-0.33 rad (most
-# likely the centre core of h, biased by braking on arrival), so 100 % in seed 0 and 0 % in seeds 1
-# and 2: the goal (100 % in every seed) is NOT met by this preset. See the bench's table.
+# V(x) over theta in [-pi, pi] and thetadot in [-20, 20] rad/s (the swing-up stays within it; the
+# env's +-15 pi box put 6.7 rad/s between cores), 256 copies from random starts, TD(lambda = 0.95)
+# over 4 steps per copy per update, Adam 0.1, sigma 0.5 -> 0.05 of the half-range linearly over
+# the 4M env steps. Measured (scripts/bench_dc_motor_actor_critic.py --seeds 0 1 2 3 4, 100 unseen
+# starts near hanging down, success = |theta| < 0.1 rad and |thetadot| < 1 rad/s by 3 s and kept
+# to 5 s): 100 % in seeds 0, 1 and 4, 0 % in seeds 2 and 3, whose mean policy only just outweighs
+# gravity near the top (u ~ -4 theta V against the 4.0 sin(theta) V that holds it) and creeps in
+# too slowly to be within 0.1 rad by 3 s. With the env's box: 100 % in seed 0 only. The goal (100 %
+# in every seed) is NOT met by this preset.
 defaults:
   - override /env: dc_motor_pendulum
   - override /algo: cacla
@@ -22,8 +24,12 @@ env:
     random_start: true
 actor:
   num_points: [15, 15]
+  state_low: [-3.141592653589793, -20.0]
+  state_high: [3.141592653589793, 20.0]
 approximator:
   num_points: [15, 15]
+  state_low: [-3.141592653589793, -20.0]
+  state_high: [3.141592653589793, 20.0]
 algo:
   gamma: 0.98
   reward_scale: 0.01

@@ -59,7 +59,9 @@ def build_target_updater(cfg_algo, loss: ApproxQLoss) -> HardUpdate | ForeachSof
     if cfg_algo.target_update == "hard":
         if int(cfg_algo.target_period) < 1:
             raise ConfigError(f"algo.target_period must be >= 1, got {cfg_algo.target_period}")
-        return HardUpdate(loss, value_network_update_interval=int(cfg_algo.target_period))
+        # TorchRL's HardUpdate copies when its counter, advanced after every non-copying step,
+        # equals the interval: every interval + 1 steps (measured), hence period - 1
+        return HardUpdate(loss, value_network_update_interval=int(cfg_algo.target_period) - 1)
     if cfg_algo.target_update == "soft":
         tau = float(cfg_algo.tau)
         if not 0.0 < tau <= 1.0:

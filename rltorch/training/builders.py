@@ -436,8 +436,24 @@ def _mlp_trunk(cfg, space: InputSpace, output: str | None = None, temperature: f
     return OnInput(trunk, ScaleToUnitBox(*box), space.dim)
 
 
-def _grid_features(make, space: InputSpace, approximator: str) -> FeatureMap:
-    low, high, periodic, transform = space.state_box(approximator)
+def _grid_features(make, space: InputSpace, cfg) -> FeatureMap:
+    """A grid over the state box (or ``approximator.state_low/state_high``), read through the
+    observation -> state transform."""
+    low, high, periodic, transform = space.state_box(cfg.name)
+    for key, given in (("state_low", cfg.get("state_low")), ("state_high", cfg.get("state_high"))):
+        if given is None:
+            continue
+        values = torch.as_tensor([float(v) for v in given], dtype=low.dtype)
+        if values.numel() != low.numel():
+            raise ConfigError(
+                f"approximator.{key} needs {low.numel()} entries (one per grid input dimension), got {list(given)}"
+            )
+        low, high = (values, high) if key == "state_low" else (low, values)
+    if not bool((low < high).all()):
+        raise ConfigError(
+            f"approximator.state_low {low.tolist()} must be below approximator.state_high {high.tolist()} "
+            f"in every dimension"
+        )
     return OnInput(make(low, high, periodic), transform, space.dim)
 
 
@@ -473,21 +489,21 @@ def _rbf(cfg, space):
             normalized=cfg.normalized,
         )
 
-    return _grid_features(make, space, "rbf")
+    return _grid_features(make, space, cfg)
 
 
 def _fuzzy(cfg, space):
     def make(low, high, periodic):
         return FuzzyGrid(low, high, _per_dim(cfg.num_points, low.numel(), "num_points"))
 
-    return _grid_features(make, space, "fuzzy")
+    return _grid_features(make, space, cfg)
 
 
 def _cmac(cfg, space):
     def make(low, high, periodic):
         return TileCoding(low, high, _per_dim(cfg.tiles, low.numel(), "tiles"), int(cfg.tilings))
 
-    return _grid_features(make, space, "cmac")
+    return _grid_features(make, space, cfg)
 
 
 def _one_hot(cfg, space):

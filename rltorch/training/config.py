@@ -216,7 +216,15 @@ class AveragingMLPConfig(MLPConfig):
 
 
 @dataclass
-class RBFConfig(ApproximatorConfig):
+class GridConfig(ApproximatorConfig):
+    """Grid approximators on the physical state: the box they cover (default: the env's state box)."""
+
+    state_low: list[float] | None = None  # low corner of the grid per state dimension; null = the env's
+    state_high: list[float] | None = None  # high corner (states outside are clamped to the box)
+
+
+@dataclass
+class RBFConfig(GridConfig):
     """Gaussian RBFs on a grid over the physical state (angle periodic), deck 000 slide 38."""
 
     name: str = "rbf"
@@ -226,7 +234,7 @@ class RBFConfig(ApproximatorConfig):
 
 
 @dataclass
-class FuzzyConfig(ApproximatorConfig):
+class FuzzyConfig(GridConfig):
     """Triangular fuzzy partition on the physical state, deck 000 slide 38."""
 
     name: str = "fuzzy"
@@ -234,7 +242,7 @@ class FuzzyConfig(ApproximatorConfig):
 
 
 @dataclass
-class CMACConfig(ApproximatorConfig):
+class CMACConfig(GridConfig):
     """CMAC / tile coding on the physical state, deck 001."""
 
     name: str = "cmac"
@@ -449,6 +457,8 @@ VALUE_RULES: dict[str, tuple] = {
     "random_prob": _UNIT,
     "num_threads": _AT_LEAST_1,
     "seed": _AT_LEAST_0,
+    "state_low": _ANY,
+    "state_high": _ANY,
     "substeps": _AT_LEAST_1,
     "tol": _POSITIVE,
     "max_sweeps": _AT_LEAST_1,
@@ -518,7 +528,7 @@ def numeric_fields(schema: type) -> list[str]:
     """Names of a schema's int / float / list-of-int fields (what VALUE_RULES must cover)."""
     import dataclasses
 
-    numeric = ("int", "float", "list[int]")
+    numeric = ("int", "float", "list[int]", "list[float]")
     return [
         f.name
         for f in dataclasses.fields(schema)
