@@ -81,6 +81,25 @@ def learning_curve_figure(
     return fig
 
 
+def trajectory_figure(signals: dict[str, np.ndarray], *, dt: float | None = None, title: str | None = None):
+    """One episode's signals ``name -> [T]`` stacked against time (deck 000 slide 56: states and
+    the control input); the x axis is seconds when ``dt`` is given, else steps."""
+    fig, axes = plt.subplots(
+        len(signals), 1, figsize=(6, 1.3 * len(signals) + 0.6), sharex=True, squeeze=False
+    )
+    for ax, (name, values) in zip(axes[:, 0], signals.items(), strict=True):
+        values = np.asarray(values)
+        x = np.arange(values.shape[0]) * (dt if dt else 1.0)
+        ax.plot(x, values, lw=1.2)
+        ax.set_ylabel(name, rotation=0, ha="right", va="center")
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time (s)" if dt else "step")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
 def figure_to_array(fig) -> np.ndarray:
     """RGB uint8 [H, W, 3] of a figure (closes it)."""
     fig.canvas.draw()

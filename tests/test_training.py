@@ -135,6 +135,7 @@ def test_tensorboard_tags(tmp_path):
     ):
         assert tag in tags["scalars"], tag
     assert "surfaces/value_policy" in tags["images"] and "eval/video" in tags["images"]
+    assert "eval/trajectory" in tags["images"]  # the state and the action of an evaluation episode
     video = events.Images("eval/video")[-1]
     assert video.width >= 240 and video.height >= 240  # big enough to watch
     assert any(t.startswith("params/") for t in tags["histograms"])
@@ -743,3 +744,57 @@ def test_a_hard_target_is_copied_every_target_period_updates(period):
         updater.step()
         copied.append(bool(torch.equal(target[key], online[key])))
     assert copied == [(update % period == 0) for update in range(1, 3 * period + 1)]
+
+
+DEMOS = {
+    "cartpole_cascade": ["env.num_envs=16", "env.max_steps=100", "algo.frames_per_batch=128"],
+    "dc_motor_actor_critic": ["env.num_envs=16", "env.max_steps=200", "algo.frames_per_batch=128"],
+}
+
+
+@pytest.mark.parametrize("experiment", sorted(DEMOS))
+def test_the_lecture_demos_resume_after_sigkill_to_an_uninterrupted_runs_values(tmp_path, experiment):
+    """Deck 000's demos as Hydra experiments: killed with SIGKILL after a checkpoint and resumed,
+    every scalar, evaluation and parameter equals that of the same seed's uninterrupted run, and
+    the run directory holds the surfaces and a trajectory in TensorBoard."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    common = [f"experiment={experiment}", "logger.progress=false", "logger.video=false", *DEMOS[experiment]]
+    common += ["eval.every=512", "eval.episodes=2", "checkpoint.every=512"]
+    run_dir = tmp_path / "killed"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg"}
+    process = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *common, "train.total_steps=400000", f"hydra.run.dir={run_dir}"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 90
+        while not ckpt.list_checkpoints(run_dir / "checkpoints"):
+            assert process.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
+            time.sleep(0.1)
+        time.sleep(0.3)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    killed_at = int(
+        torch.load(ckpt.latest_checkpoint(run_dir / "checkpoints"), weights_only=True)["counters"][
+            "env_steps"
+        ]
+    )
+    total = killed_at + 1024
+    result = run_script(f"resume={run_dir}", f"train.total_steps={total}", timeout=240)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((run_dir / "summary.json").read_text())
+    reference = train(compose_config([*common, f"train.total_steps={total}"]), tmp_path / "reference")
+    assert summary["env_steps"] == total and summary["segments"] == 2
+    assert _without_times(summary["eval_history"]) == _without_times(reference["eval_history"])
+    assert_same_parameters(summary["final_checkpoint"], reference["final_checkpoint"])
+    assert _scalar_values(run_dir) == _scalar_values(tmp_path / "reference")
+    events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"images": 0})
+    events.Reload()
+    assert {"surfaces/value_policy", "eval/trajectory"} <= set(events.Tags()["images"])

@@ -25,6 +25,10 @@ class EvalResult:
     lengths: torch.Tensor  # [N] steps until the first done (max_steps if none)
     wall_time_s: float
     observations: torch.Tensor | None = field(default=None, repr=False)  # [N, T, d] when kept
+    actions: torch.Tensor | None = field(default=None, repr=False)  # [N, T, ...] when kept
+    states: torch.Tensor | None = field(
+        default=None, repr=False
+    )  # [N, T, s] physical states, where the env has them
     successes: torch.Tensor | None = None  # [N] goal envs: ``is_success`` at the episode's last step
 
     KEYS = ("return_mean", "return_std", "episodes", "success_rate")
@@ -71,10 +75,20 @@ def evaluate(
     returns = (reward * alive).sum(-1)
     lengths = alive.sum(-1)
     observations = rollout.get("observation") if keep_observations else None
+    actions = rollout.get("action") if keep_observations else None
+    states = rollout.get("state", None) if keep_observations else None
     successes = None
     success = rollout.get(("next", "is_success"), None)
     if success is not None:
         success = success.reshape(done.shape)
         last = (lengths - 1).clamp(min=0, max=success.shape[-1] - 1)
         successes = success.gather(-1, last.unsqueeze(-1)).squeeze(-1).bool()
-    return EvalResult(returns.float(), lengths, time.perf_counter() - start, observations, successes)
+    return EvalResult(
+        returns.float(),
+        lengths,
+        time.perf_counter() - start,
+        observations,
+        successes=successes,
+        actions=actions,
+        states=states,
+    )

@@ -406,7 +406,9 @@ class Run:
             self.logger.image("surfaces/value_policy", figure_to_array(figure), self.step)
 
     # -- evaluation -----------------------------------------------------------------------------
-    def evaluate(self, *, video: bool = False) -> EvalResult:
+    def evaluate(self, *, video: bool = False, trajectory: bool = False) -> EvalResult:
+        """Greedy episodes on the eval env; ``video`` and ``trajectory`` (also on with video) log the
+        first episode's media."""
         start = time.perf_counter()
         render = self.parts.info.state.render if self.parts.info.state is not None else None
         result = evaluate(
@@ -414,7 +416,7 @@ class Run:
             self.parts.algorithm.eval_policy,
             max_steps=self.parts.info.max_steps,
             seed=self.cfg.eval.seed,
-            keep_observations=video and render is not None,
+            keep_observations=(video or trajectory) and self.parts.info.state is not None,
         )
         step = self.step
         values = {
@@ -428,7 +430,9 @@ class Run:
         if result.observations is not None:
             length = int(result.lengths[0])
             states = self.parts.info.state.from_observation(result.observations[0, :length].cpu())
-            self.logger.video("eval/video", render(states), step)
+            if video and render is not None:
+                self.logger.video("eval/video", render(states), step)
+            self.log_trajectory(result, states, length, step)
         elif video and hasattr(self.parts.eval_env.base_env, "render_frames"):
             frames = self.rendered_episode()
             if frames is not None:
@@ -450,6 +454,41 @@ class Run:
             f"({result.episodes} episodes, {self.wall_time():6.1f} s)"
         )
         return result
+
+    def log_trajectory(self, result: EvalResult, states: torch.Tensor, length: int, step: int) -> None:
+        """``eval/trajectory``: the first evaluation episode's state, the env's own physical state
+        where it holds more (the cascade's cart), and the action, against time (deck 000 slide 56)."""
+        from rltorch.plots import figure_to_array, trajectory_figure
+
+        info = self.parts.info
+        signals = {name: states[:, i].numpy() for i, name in enumerate(info.state.names)}
+        if result.states is not None and result.states.shape[-1] != states.shape[-1]:
+            physical = result.states[0, :length].cpu().reshape(length, -1)
+            base = self.parts.eval_env.base_env
+            names = getattr(base, "state_names", None) or getattr(
+                getattr(base, "plant", None), "state_names", None
+            )
+            names = names if names and len(names) == physical.shape[-1] else None
+            signals.update(
+                {
+                    names[i] if names else f"state[{i}]": physical[:, i].numpy()
+                    for i in range(physical.shape[-1])
+                }
+            )
+        action = result.actions[0, :length].cpu()
+        if info.action_values is not None and not action.dtype.is_floating_point:
+            action = info.action_values[action.reshape(length).long()]
+        action = action.reshape(length, -1).float()
+        signals.update(
+            {
+                "u" if action.shape[-1] == 1 else f"u[{j}]": action[:, j].numpy()
+                for j in range(action.shape[-1])
+            }
+        )
+        dt = getattr(self.parts.eval_env.base_env, "dt", None)
+        title = f"{info.name}: evaluation episode 1, {'sweep' if self.planner else 'step'} {step}"
+        figure = trajectory_figure(signals, dt=float(dt) if dt else None, title=title)
+        self.logger.image("eval/trajectory", figure_to_array(figure), step)
 
     def rendered_episode(self):
         """Frames [T, 3, H, W] of one deterministic episode on a 1-copy env that renders itself
@@ -913,7 +952,7 @@ def _finish(run: Run, stopped_early: bool) -> dict:
         run.logger.warn(message)
     final_checkpoint = None
     if run.last_eval is None or run.last_eval_step != run.step:
-        run.evaluate(video=bool(cfg.logger.video))
+        run.evaluate(video=bool(cfg.logger.video), trajectory=True)
     if run.diverged is None:
         run.log_scalars()
         run.log_surfaces()
