@@ -3,7 +3,8 @@ app_name: rltorch train
 header: |
   ${hydra.help.app_name}: approximate Q-learning, averaging networks and the Gaussian-exploration
   actor-critic (online: algo=actor_critic | cacla | cacla_var; with replay: algo=actor_critic_replay)
-  on the rltorch envs, Fetch (gymnasium-robotics) with hindsight replay included. `approximator` is the value function (Q, or the critic), `actor` the policy.
+  on the rltorch envs, Fetch (gymnasium-robotics) with hindsight replay included, and fuzzy
+  Q-iteration planning with the env's model (algo=fuzzy_q_iteration). `approximator` is the value function (Q, or the critic), `actor` the policy.
   A run writes <run_dir>/{config.yaml, tensorboard/, checkpoints/, summary.json}; the last line
   printed names the run directory.
 
@@ -16,6 +17,7 @@ footer: |
     python scripts/train.py algo=actor_critic_replay algo.loss=ddpg  # the replay form (DDPG / TD3)
     python scripts/train.py experiment=fetch_reach            # DDPG + HER on FetchReach-v4
     python scripts/train.py experiment=fetch_push collector.backend=async   # collection beside learning
+    python scripts/train.py experiment=dc_motor_fuzzy_q_iteration    # plan the DC-motor swing-up (41 x 41 fuzzy cores)
     python scripts/train.py resume=runs/2026-01-01/12-00-00-000000   # continue a killed run in place
     python scripts/train.py resume=<run_dir> train.total_steps=60000  # ... and train it longer
     python scripts/train.py -m seed=0,1,2                     # parallel seeds (joblib launcher)
