@@ -1,5 +1,6 @@
 """Averaging RL for feed-forward networks: the head stays inside the range of its targets."""
 
+import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -7,7 +8,8 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.objectives import HardUpdate
 
-from rltorch.approximators import LinearQ, MLPFeatures
+from rltorch.approximators import LinearQ, MLPFeatures, PrototypeFeatures
+from rltorch.errors import ConfigError
 from rltorch.mdp import FiniteMDP
 from rltorch.objectives import ApproxQLoss
 
@@ -20,7 +22,16 @@ def random_mdp(states, actions, generator):
     return FiniteMDP.from_dense(P, R, terminal)
 
 
-@settings(max_examples=25, deadline=None)
+AVERAGING_TRUNKS = {
+    "softmax": lambda d: MLPFeatures(d, (16, 8), activation="tanh", output="softmax"),
+    "normalized_relu": lambda d: MLPFeatures(d, (16, 8), activation="tanh", output="normalized_relu"),
+    "prototype_rbf": lambda d: PrototypeFeatures(d, 8, hidden=(16,), embedding_dim=2, width=0.5),
+    "prototype_rbf_top_k": lambda d: PrototypeFeatures(d, 8, hidden=(16,), embedding_dim=2, top_k=3),
+    "prototype_rbf_sharp": lambda d: PrototypeFeatures(d, 8, hidden=(), width=0.3, temperature=0.05),
+}
+
+
+@settings(max_examples=40, deadline=None)
 @given(
     states=st.integers(2, 6),
     actions=st.integers(2, 4),
@@ -28,18 +39,18 @@ def random_mdp(states, actions, generator):
     alpha=st.floats(0.01, 1.0),
     scale=st.floats(0.0, 50.0),
     trunk=st.sampled_from(["frozen", "averaging", "standard"]),
-    output=st.sampled_from(["softmax", "normalized_relu"]),
+    variant=st.sampled_from(sorted(AVERAGING_TRUNKS)),
     target_network=st.booleans(),
     seed=st.integers(0, 10_000),
 )
 def test_averaging_head_never_leaves_its_bound(
-    states, actions, gamma, alpha, scale, trunk, output, target_network, seed
+    states, actions, gamma, alpha, scale, trunk, variant, target_network, seed
 ):
     """max|theta_k| <= max(max|theta_0|, r_max / (1 - gamma)) for every step k (plain SGD, alpha <= 1)."""
     generator = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     mdp = random_mdp(states, actions, generator)
-    trunk_net = MLPFeatures(states, (16, 8), activation="tanh", output=output)
+    trunk_net = AVERAGING_TRUNKS[variant](states)
     q = LinearQ(trunk_net, actions, init="uniform", init_low=-scale, init_high=scale)
     loss = ApproxQLoss(
         TensorDictModule(q, ["observation"], ["action_value"]),
@@ -117,3 +128,42 @@ def test_large_initial_parameters_diverge_the_standard_network_not_the_averaging
     r_max = 16.2736044  # Pendulum-v1: pi^2 + 0.1 * 8^2 + 0.001 * 2^2
     bound = max(1000.0, r_max / (1 - 0.98))
     assert float(_final_theta(tmp_path / "averaging").abs().max()) <= bound
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "key"),
+    [
+        ({"num_prototypes": 1}, "num_prototypes"),
+        ({"temperature": 0.0}, "temperature"),
+        ({"temperature": -1.0}, "temperature"),
+        ({"width": 0.0}, "width"),
+        ({"top_k": 9}, "top_k"),
+        ({"embedding_dim": 0}, "embedding_dim"),
+    ],
+)
+def test_prototype_features_refuse_bad_input_naming_the_key(kwargs, key):
+    with pytest.raises(ConfigError, match=key):
+        PrototypeFeatures(3, **({"num_prototypes": 8} | kwargs))
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("approximator.num_prototypes=1", "approximator.num_prototypes"),
+        ("approximator.temperature=0", "approximator.temperature"),
+        ("approximator.top_k=-1", "approximator.top_k"),
+    ],
+)
+def test_prototype_rbf_config_refuses_bad_input_naming_the_key(tmp_path, override, key):
+    from rltorch.training import compose_config, train
+
+    cfg = compose_config(["experiment=smoke", "logger=quiet", "approximator=prototype_rbf", override])
+    with pytest.raises(ConfigError, match=key):
+        train(cfg, tmp_path / "run")
+
+
+def test_prototype_weights_are_normalized_and_sparse_with_top_k():
+    features = PrototypeFeatures(3, 16, hidden=(8,), top_k=4)
+    weights = features(torch.randn(32, 3))
+    assert torch.allclose(weights.sum(-1), torch.ones(32))
+    assert bool((weights >= 0).all()) and bool(((weights > 0).sum(-1) <= 4).all())

@@ -423,7 +423,9 @@ def test_collector_batches_are_consistent_transitions():
         collector.shutdown()
 
 
-@pytest.mark.parametrize("name", ["pendulum", "dc_motor_pendulum", "cartpole", "cartpole_cascade", "fetch_reach"])
+@pytest.mark.parametrize(
+    "name", ["pendulum", "dc_motor_pendulum", "cartpole", "cartpole_cascade", "fetch_reach"]
+)
 def test_a_nan_action_is_one_clear_error(name):
     from rltorch.envs import make_env
     from rltorch.errors import ConfigError

@@ -375,3 +375,67 @@ class MLPFeatures(FeatureMap):
             z = torch.relu(z) + 1e-6
             return z / z.sum(-1, keepdim=True)
         return self.output_activation(z)
+
+
+class PrototypeFeatures(FeatureMap):
+    """A normalised RBF network on a learned embedding: the averaging trunk with local prototypes.
+
+    w_i(x) = softmax_i(-||e(x) - c_i||^2 / (2 s_i^2 T)) over the prototypes' centres c_i and widths
+    s_i (both trainable), e an MLP embedding (``hidden`` empty: e = x). ``top_k`` > 0 keeps the k
+    largest weights and renormalises them (sparse averaging). w_i >= 0 and sum_i w_i = 1, so
+    Q(x, u) = sum_i w_i(x) theta_{i,u} is a convex combination of the head (deck 001's averager;
+    README, "Averaging RL for feed-forward networks").
+    """
+
+    def __init__(
+        self,
+        in_dim: int,
+        num_prototypes: int = 256,
+        hidden: Sequence[int] = (64,),
+        embedding_dim: int = 2,
+        activation: str = "relu",
+        width: float = 0.1,
+        temperature: float = 1.0,
+        top_k: int = 0,
+    ):
+        super().__init__()
+        check_choice(activation, "activation", ACTIVATIONS)
+        if int(num_prototypes) < 2:
+            raise ConfigError(f"num_prototypes must be >= 2, got {num_prototypes}")
+        if int(embedding_dim) < 1:
+            raise ConfigError(f"embedding_dim must be >= 1, got {embedding_dim}")
+        if not 0 <= int(top_k) <= int(num_prototypes):
+            raise ConfigError(f"top_k must be in 0..num_prototypes ({num_prototypes}), got {top_k}")
+        hidden = [int(h) for h in hidden]
+        if any(h < 1 for h in hidden):
+            raise ConfigError(f"hidden must list positive layer sizes, got {hidden}")
+        self.in_dim = int(in_dim)
+        self.temperature = check_positive(temperature, "temperature")
+        width = check_positive(width, "width")
+        self.top_k = int(top_k)
+        self.num_features = int(num_prototypes)
+        if hidden:
+            layers: list[nn.Module] = []
+            for a, b in itertools.pairwise([self.in_dim, *hidden]):
+                layers += [nn.Linear(a, b), ACTIVATIONS[activation]()]
+            layers.append(nn.Linear(hidden[-1], int(embedding_dim)))
+            self.embedding = nn.Sequential(*layers)
+        else:
+            embedding_dim = self.in_dim
+            self.embedding = nn.Identity()
+        self.centers = nn.Parameter(torch.rand(self.num_features, int(embedding_dim)) * 2 - 1)
+        self.log_width = nn.Parameter(torch.full((self.num_features,), math.log(width)))
+
+    @property
+    def normalized(self):
+        return True
+
+    def forward(self, x):
+        e = self.embedding(self._check_input(x))
+        distance = (e.unsqueeze(-2) - self.centers).pow(2).sum(-1)
+        precision = torch.exp(-2 * self.log_width.clamp(math.log(1e-3), math.log(1e3)))
+        logits = -0.5 * distance * precision / self.temperature
+        if self.top_k:
+            kept = logits.topk(self.top_k, -1)
+            return torch.zeros_like(logits).scatter(-1, kept.indices, torch.softmax(kept.values, -1))
+        return torch.softmax(logits, -1)

@@ -33,6 +33,7 @@ from rltorch.approximators import (
     MLPFeatures,
     OneHot,
     OnInput,
+    PrototypeFeatures,
     RBFGrid,
     TileCoding,
 )
@@ -477,6 +478,25 @@ def _averaging_mlp(cfg, space):
     return _mlp_trunk(cfg, space, output=cfg.output, temperature=cfg.temperature)
 
 
+def _prototype_rbf(cfg, space):
+    """A normalised RBF network on a learned embedding of the observation scaled to [-1, 1]."""
+    for key, low in (("num_prototypes", 2), ("embedding_dim", 1)):
+        if int(cfg[key]) < low:
+            raise ConfigError(f"approximator.{key} must be >= {low}, got {cfg[key]}")
+    trunk = PrototypeFeatures(
+        space.dim,
+        num_prototypes=int(cfg.num_prototypes),
+        hidden=list(cfg.hidden),
+        embedding_dim=int(cfg.embedding_dim),
+        activation=cfg.activation,
+        width=check_positive(cfg.width, "approximator.width"),
+        temperature=check_positive(cfg.temperature, "approximator.temperature"),
+        top_k=int(cfg.top_k),
+    )
+    box = space.observation_box()
+    return trunk if box is None else OnInput(trunk, ScaleToUnitBox(*box), space.dim)
+
+
 def _rbf(cfg, space):
     def make(low, high, periodic):
         width = None if cfg.width is None else check_positive(cfg.width, "approximator.width")
@@ -518,6 +538,7 @@ def _one_hot(cfg, space):
 APPROXIMATORS: dict[str, Callable] = {
     "mlp": _mlp,
     "averaging_mlp": _averaging_mlp,
+    "prototype_rbf": _prototype_rbf,
     "rbf": _rbf,
     "fuzzy": _fuzzy,
     "cmac": _cmac,

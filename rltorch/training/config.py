@@ -187,7 +187,7 @@ class FuzzyQIterationConfig:
 
 @dataclass
 class ApproximatorConfig:
-    name: str = MISSING  # mlp | averaging_mlp | rbf | fuzzy | cmac | one_hot
+    name: str = MISSING  # mlp | averaging_mlp | prototype_rbf | rbf | fuzzy | cmac | one_hot
     init: str = "zeros"  # head theta init: zeros | uniform | normal
     init_std: float = 0.01  # std of init=normal
     init_low: float = 0.0  # bounds of init=uniform
@@ -212,6 +212,23 @@ class AveragingMLPConfig(MLPConfig):
     name: str = "averaging_mlp"
     output: str = "softmax"  # softmax | normalized_relu
     temperature: float = 1.0  # softmax temperature
+    init: str = "zeros"
+
+
+@dataclass
+class PrototypeRBFConfig(MLPConfig):
+    """A normalised RBF network on a learned embedding (averaging network with local prototypes):
+    w_i(x) = softmax_i(-||e(x) - c_i||^2 / (2 s_i^2 T)), trainable centres c_i and widths s_i."""
+
+    name: str = "prototype_rbf"
+    hidden: list[int] = field(
+        default_factory=lambda: [64]
+    )  # embedding MLP layers; [] = the scaled input itself
+    num_prototypes: int = 256  # prototypes N (>= 2): the head has N x M entries
+    embedding_dim: int = 2  # size of the embedding e(x) the centres live in (ignored for hidden=[])
+    width: float = 0.1  # initial RBF width s_i in embedding units (trainable)
+    temperature: float = 1.0  # T > 0 divides the logits; T -> 0 makes w one-hot (tabular)
+    top_k: int = 0  # keep the k largest weights, renormalised; 0 keeps all
     init: str = "zeros"
 
 
@@ -329,6 +346,7 @@ ALGORITHM_SCHEMAS: dict[str, type] = {
 APPROXIMATOR_SCHEMAS: dict[str, type[ApproximatorConfig]] = {
     "mlp": MLPConfig,
     "averaging_mlp": AveragingMLPConfig,
+    "prototype_rbf": PrototypeRBFConfig,
     "rbf": RBFConfig,
     "fuzzy": FuzzyConfig,
     "cmac": CMACConfig,
@@ -429,6 +447,9 @@ VALUE_RULES: dict[str, tuple] = {
     "init_high": _ANY,
     "hidden": _AT_LEAST_1,
     "temperature": _POSITIVE,
+    "num_prototypes": _AT_LEAST_2,
+    "embedding_dim": _AT_LEAST_1,
+    "top_k": _AT_LEAST_0,
     "num_centers": _AT_LEAST_1,
     "width": _POSITIVE,
     "num_points": _AT_LEAST_2,
