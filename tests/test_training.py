@@ -281,6 +281,32 @@ def test_truncated_or_foreign_checkpoint_is_a_clear_error(tmp_path):
 # --- the script ---------------------------------------------------------------------------------
 
 
+def sigkill_after_first_checkpoint(args: list[str], run_dir: Path, *, wait: float = 0.5) -> int:
+    """Runs the script with ``args`` into ``run_dir``, SIGKILLs it ``wait`` s after its first
+    checkpoint appears, and returns the env step of the newest checkpoint left behind."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg"}
+    process = subprocess.Popen(
+        [sys.executable, str(SCRIPT), *args, f"hydra.run.dir={run_dir}"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 90
+        while not ckpt.list_checkpoints(run_dir / "checkpoints"):
+            assert process.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
+            time.sleep(0.1)
+        time.sleep(wait)
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(timeout=10)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    latest = ckpt.latest_checkpoint(run_dir / "checkpoints")
+    return int(torch.load(latest, weights_only=True)["counters"]["env_steps"])
+
+
 @pytest.mark.parametrize(
     "algo, updates",
     [
@@ -293,32 +319,10 @@ def test_truncated_or_foreign_checkpoint_is_a_clear_error(tmp_path):
 )
 def test_sigkill_mid_run_then_resume_finishes_the_same_run(tmp_path, algo, updates):
     run_dir = tmp_path / "killed"
-    args = [*QUIET, *algo, "train.total_steps=40000", "checkpoint.every=512", f"hydra.run.dir={run_dir}"]
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    process = subprocess.Popen(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+    killed_at = sigkill_after_first_checkpoint(
+        [*QUIET, *algo, "train.total_steps=40000", "checkpoint.every=512"], run_dir
     )
-    try:
-        deadline = time.monotonic() + 60
-        while not ckpt.list_checkpoints(run_dir / "checkpoints"):
-            assert process.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
-            time.sleep(0.2)
-        time.sleep(0.5)
-        os.kill(process.pid, signal.SIGKILL)
-        process.wait(timeout=10)
-    finally:
-        if process.poll() is None:
-            process.kill()
     assert not (run_dir / "summary.json").exists()
-    killed_at = int(
-        torch.load(ckpt.latest_checkpoint(run_dir / "checkpoints"), weights_only=True)["counters"][
-            "env_steps"
-        ]
-    )
     assert killed_at > 0
     total = max(3072, (killed_at // 64 + 16) * 64)
 
@@ -762,30 +766,7 @@ def test_the_lecture_demos_resume_after_sigkill_to_an_uninterrupted_runs_values(
     common = [f"experiment={experiment}", "logger.progress=false", "logger.video=false", *DEMOS[experiment]]
     common += ["eval.every=512", "eval.episodes=2", "checkpoint.every=512"]
     run_dir = tmp_path / "killed"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg"}
-    process = subprocess.Popen(
-        [sys.executable, str(SCRIPT), *common, "train.total_steps=400000", f"hydra.run.dir={run_dir}"],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        deadline = time.monotonic() + 90
-        while not ckpt.list_checkpoints(run_dir / "checkpoints"):
-            assert process.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
-            time.sleep(0.1)
-        time.sleep(0.3)
-        os.kill(process.pid, signal.SIGKILL)
-        process.wait(timeout=10)
-    finally:
-        if process.poll() is None:
-            process.kill()
-    killed_at = int(
-        torch.load(ckpt.latest_checkpoint(run_dir / "checkpoints"), weights_only=True)["counters"][
-            "env_steps"
-        ]
-    )
+    killed_at = sigkill_after_first_checkpoint([*common, "train.total_steps=400000"], run_dir, wait=0.3)
     total = killed_at + 1024
     result = run_script(f"resume={run_dir}", f"train.total_steps={total}", timeout=240)
     assert result.returncode == 0, result.stderr
