@@ -6,11 +6,13 @@
     python scripts/bench_dc_motor_actor_critic.py --seeds 0 1 2 algo.gamma=0.99   # extra Hydra overrides
 
 For each seed, ``experiment=dc_motor_actor_critic`` is trained with that seed (``logger=quiet``,
-in a temporary directory, ``eval.every=0``: only the final evaluation runs; extra overrides come
-after). Reported per seed, from the training summary: env steps, the seconds of simulated
-interaction (env steps x Ts = 5 ms, summed over the copies), the training wall time (evaluation
-excluded) and the final evaluation return (the training env's random starts, seed ``eval.seed``).
-Then the swing-up success of the learned mean policy h(x) (the actor, no exploration), judged
+in a temporary directory; extra overrides come after). Reported per seed, from the training
+summary: env steps, the seconds of simulated interaction (env steps x Ts = 5 ms, summed over the
+copies), the training wall time (evaluation excluded), the final evaluation return and, under
+``eval.keep_best`` (the preset), the env step of the kept policy: the evaluation (16 starts near
+hanging down from the eval env's own generator, seed ``eval.seed``) with the highest share
+upright at 3 s, then the highest return. The judged policy is that kept one (else the final
+one). Then the swing-up success of the learned mean policy h(x) (the actor, no exploration), judged
 by ``rltorch.planning.fuzzy.dc_motor_swing_up``: over 100 starts near hanging down
 (``dc_motor_starts``: theta within 0.2 rad of pi, |thetadot| <= 1 rad/s, generator seed
 ``DC_MOTOR_START_SEED`` = 4242, which training and evaluation never use), the fraction that
@@ -61,7 +63,6 @@ def run_seed(seed: int, overrides: list[str], starts: int) -> dict:
             f"experiment={EXPERIMENT}",
             f"seed={seed}",
             "logger=quiet",
-            "eval.every=0",
             "checkpoint.every=0",
             "train.num_threads=1",
             *overrides,
@@ -69,8 +70,11 @@ def run_seed(seed: int, overrides: list[str], starts: int) -> dict:
     )
     with tempfile.TemporaryDirectory() as tmp:
         summary = train(cfg, Path(tmp) / "run")
-        _, parts = load_run(Path(tmp) / "run")
+        _, parts = load_run(Path(tmp) / "run", best=bool(cfg.eval.keep_best))
+        _, final_parts = load_run(Path(tmp) / "run")
     stats = dc_motor_swing_up(mean_policy(parts), starts)
+    final = dc_motor_swing_up(mean_policy(final_parts), starts)
+    best = summary.get("best")
     dt = DCMotorPendulumEnv().dt
     return {
         "seed": seed,
@@ -78,6 +82,9 @@ def run_seed(seed: int, overrides: list[str], starts: int) -> dict:
         "simulated_s": int(summary["env_steps"]) * dt,
         "train_s": float(summary["train_wall_time_s"]),
         "eval_return": float(summary["eval"]["return_mean"]),
+        "kept_step": int(best["env_steps"]) if best else None,
+        "kept_train_s": float(best["train_wall_time_s"]) if best else None,
+        "final_success": final.success_rate,
         "success": stats.success_rate,
         "successes": int(stats.success.sum()),
         "starts": starts,
@@ -87,20 +94,31 @@ def run_seed(seed: int, overrides: list[str], starts: int) -> dict:
 
 
 def table(rows: list[dict], label: str | None = None) -> list[str]:
+    """The per-seed Markdown table."""
     first = "| rule " if label else ""
     lines = [
-        f"{first}| seed | env steps | simulated s | training s | eval return | swing-up success "
-        "| slowest settle s | median offset rad |",
-        f"{'|:---' if label else ''}|---:|---:|---:|---:|---:|---:|---:|---:|",
+        f"{first}| seed | env steps | simulated s | training s | eval return | kept policy: env step "
+        "(simulated s, training s) | swing-up success | slowest settle s | median offset rad "
+        "| final policy's success |",
+        f"{'|:---' if label else ''}|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
         slowest = "n/a" if not math.isfinite(row["slowest_s"]) else f"{row['slowest_s']:.2f}"
         lines.append(
             f"{f'| {label} ' if label else ''}| {row['seed']} | {row['env_steps']:,} | {row['simulated_s']:,.0f} | "
-            f"{row['train_s']:.1f} | {row['eval_return']:,.0f} | {row['successes']}/{row['starts']} "
-            f"({row['success'] * 100:.0f} %) | {slowest} | {row['offset']:.3f} |"
+            f"{row['train_s']:.1f} | {row['eval_return']:,.0f} | "
+            f"{kept(row)} | {row['successes']}/{row['starts']} "
+            f"({row['success'] * 100:.0f} %) | {slowest} | {row['offset']:.3f} | {row['final_success'] * 100:.0f} % |"
         )
     return lines
+
+
+def kept(row: dict) -> str:
+    """The kept policy's env step, simulated and training seconds ('final' without eval.keep_best)."""
+    if row["kept_step"] is None:
+        return "final"
+    simulated = row["kept_step"] * DCMotorPendulumEnv().dt
+    return f"{row['kept_step']:,} ({simulated:,.0f} s, {row['kept_train_s']:.1f} s)"
 
 
 def main(argv=None) -> list[dict]:
@@ -129,7 +147,7 @@ def main(argv=None) -> list[dict]:
     header = [
         f"command: `{command}`",
         "",
-        f"experiment={EXPERIMENT}, logger=quiet, eval.every=0, train.num_threads=1"
+        f"experiment={EXPERIMENT}, logger=quiet, train.num_threads=1"
         f"{''.join(' ' + o for o in overrides)}; mean policy h(x); {starts} starts near hanging down "
         f"(dc_motor_starts, seed {DC_MOTOR_START_SEED}); success = |theta| < 0.1 rad and |thetadot| < 1 rad/s "
         "from some t <= 3 s to the end of 5 s; torch threads 1",

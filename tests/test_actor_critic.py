@@ -320,12 +320,35 @@ def test_every_actor_critic_trains_checkpoints_and_resumes(tmp_path, overrides):
         (["algo=actor_critic", "env=cleaning_robot"], "algo='actor_critic' needs a continuous"),
         (["algo=actor_critic", "algo.update=averaging"], "critic_update='averaging' needs normalized"),
         (["actor=rbf"], "algo='approx_q' has no actor"),
+        (["algo=cacla", "algo.actor_odd=true", "algo.input_norm=true"], "algo.actor_odd mirrors"),
     ],
 )
 def test_bad_actor_critic_input_is_one_clear_error(tmp_path, overrides, message):
     cfg = compose_config([*QUIET, *overrides])
     with pytest.raises(ConfigError, match=message):
         train(cfg, tmp_path / "run")
+
+
+@pytest.mark.parametrize("squash", ["clip", "tanh"])
+def test_an_odd_actor_mirrors_every_state_exactly(squash):
+    """algo.actor_odd: h(-x) = -h(x) and h(0) = 0 for fuzzy and MLP actors with random parameters."""
+    cfg = compose_config(
+        [
+            "experiment=cartpole_cascade",
+            f"algo.actor_squash={squash}",
+            "actor.init=normal",
+            "actor.init_std=1",
+        ]
+    )
+    algorithm = build_algorithm(cfg, env_info(cfg.env, build_env(cfg.env, num_envs=1, discrete=False)))
+    policy = algorithm.actor.module
+    assert policy.odd
+    x = torch.rand(256, 2) * torch.tensor([0.4, 4.0]) - torch.tensor([0.2, 2.0])
+    assert torch.allclose(policy(-x), -policy(x), atol=1e-6)
+    assert policy(torch.zeros(1, 2)).abs().max() < 1e-6
+    assert (policy(x) - policy(x.flip(0))).abs().max() > 0.1  # not trivially zero
+    with pytest.raises(ConfigError, match="actor_odd needs action bounds symmetric"):
+        LinearPolicy(OneHot(3), [-1.0], [2.0], odd=True)
 
 
 def test_actor_output_size_must_match_the_action():

@@ -10,9 +10,10 @@ from rltorch.training.evaluation import evaluate
 from rltorch.training.loop import build_parts
 
 PRESET = ["experiment=dc_motor_actor_critic", "logger=quiet", "train.num_threads=1"]
-# Measured (seeds 0 / 1 / 2, 1M env steps, about 12-13 s each on one thread): the zero policy returns
-# -25,288 on the 16 evaluation starts; the learned mean policy -5,251 / -3,958 / -5,178 (at 300k
-# steps still -19,336 / -16,012 / -18,129). The bound asks for less than 40 % of the zero policy's cost.
+# Measured (seeds 0 / 1 / 2, 1M env steps, 10-11 s each on one thread; the preset's evaluation starts
+# near hanging down, eval.env_kwargs): the zero policy returns -29,069 on the 16 evaluation starts; the
+# learned mean policy -8,670 / -21,376 / -10,261 (not yet upright at 3 s: success 0 / 0 / 0). The bound
+# asks seed 0 for less than 40 % of the zero policy's cost.
 ZERO_FRACTION = 0.4
 SHORT = ["train.total_steps=1000000", "eval.every=0", "checkpoint.every=0", "seed=0"]
 
@@ -23,6 +24,7 @@ def test_preset_composes():
     assert cfg.algo.name == "actor_critic" and cfg.algo.actor_rule in ("cacla", "deck", "cacla_var")
     assert cfg.actor.name == "fuzzy" and cfg.approximator.name == "fuzzy"
     assert cfg.env.kwargs.random_start is True
+    assert cfg.eval.keep_best and list(cfg.eval.env_kwargs.start_spread) == [0.2, 1.0]
 
 
 def test_short_run_beats_zero_policy(tmp_path):

@@ -248,6 +248,10 @@ def test_state_helpers():
         (lambda: DCMotorPendulumEnv(substeps=0), "substeps"),
         (lambda: DCMotorPendulumEnv(random_start="yes"), "random_start"),
         (lambda: DCMotorPendulumEnv(max_steps=0), "max_steps"),
+        (lambda: DCMotorPendulumEnv(start_spread=[0.2]), "start_spread"),
+        (lambda: DCMotorPendulumEnv(start_spread=[0.2, -1.0]), "start_spread"),
+        (lambda: DCMotorPendulumEnv(start_spread=[0.2, float("inf")]), "start_spread"),
+        (lambda: DCMotorPendulumEnv(start_spread=[0.2, 1.0], random_start=True), "start_spread"),
     ],
 )
 def test_bad_arguments_raise_config_error(make, field):
@@ -438,3 +442,26 @@ def test_a_nan_action_is_one_clear_error(name):
     with pytest.raises(ConfigError, match="action must be finite"):
         env.step(td)
     env.close()
+
+
+def test_dc_motor_start_spread_draws_near_hanging_down():
+    env = DCMotorPendulumEnv(4096, start_spread=[0.2, 1.0], dtype=torch.float64, seed=3)
+    state = env.reset()["state"]
+    offset = angle_normalize(state[:, 0] - math.pi)
+    assert offset.abs().max() <= 0.2 and state[:, 1].abs().max() <= 1.0
+    # uniform on the box: the mean |offset| of U(-a, a) is a / 2
+    assert offset.abs().mean() == pytest.approx(0.1, abs=0.005)
+    assert state[:, 1].abs().mean() == pytest.approx(0.5, abs=0.025)
+    assert DCMotorPendulumEnv(2, start_spread=[0.0, 0.0]).reset()["state"].abs()[:, 0].eq(math.pi).all()
+
+
+def test_dc_motor_is_success_is_the_swing_up_target_set():
+    env = DCMotorPendulumEnv(5, dtype=torch.float64)
+    states = torch.tensor([[0.05, 0.5], [-0.099, -0.99], [0.101, 0.0], [0.0, 1.01], [math.pi - 0.01, 0.0]])
+    td = env.reset(TensorDict({"state": states.double()}, batch_size=[5]), set_state=True)
+    assert td["is_success"][:, 0].tolist() == [True, True, False, False, False]
+    td["action"] = torch.zeros(5, 1, dtype=torch.float64)
+    out = env.step(td)["next"]
+    expected = (out["state"][:, 0].abs() < 0.1) & (out["state"][:, 1].abs() < 1.0)
+    assert torch.equal(out["is_success"][:, 0], expected)
+    assert "is_success" not in TorchPendulumEnv(2).reset()

@@ -775,6 +775,9 @@ def test_the_lecture_demos_resume_after_sigkill_to_an_uninterrupted_runs_values(
     assert summary["env_steps"] == total and summary["segments"] == 2
     assert _without_times(summary["eval_history"]) == _without_times(reference["eval_history"])
     assert_same_parameters(summary["final_checkpoint"], reference["final_checkpoint"])
+    if reference["best"] is not None:  # eval.keep_best: the kept policy is the uninterrupted run's too
+        assert summary["best"]["env_steps"] == reference["best"]["env_steps"]
+        assert_same_parameters(summary["best"]["checkpoint"], reference["best"]["checkpoint"])
     assert _scalar_values(run_dir) == _scalar_values(tmp_path / "reference")
     events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"images": 0})
     events.Reload()

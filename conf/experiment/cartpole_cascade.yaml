@@ -7,8 +7,11 @@
 # TD(0) every 256 frames the mean policy reached -4 within 50k steps and then fell apart (returns
 # -120 to -190 by 600k steps) in every variant tried (Adam 0.03, SGD, sigma 0.1, gamma 0.99, decaying
 # sigma, a pessimistic critic init, the deck's Delta-weighted rule); with TD(lambda) 3 of 3 seeds
-# reach a mean evaluation return of -3.3 at 1M steps (8.7-9.2 s of training on one core; -4 to -6
-# at 150-250k steps) and stay there. A zero-force policy falls within 1 s (about -125).
+# reach a mean evaluation return of -3.3 at 1M steps and stay there. The actor is odd by
+# construction (algo.actor_odd: h(-e, -theta_dot) = -h(e, theta_dot), as the cart-pole is
+# symmetric): without it the learned force was not zero at zero error, so the PD outer loop held
+# the cart 0.027-0.032 m short of a 0.5 m step in 2 of 3 seeds; with it h(0) = 0 and the step
+# settles exactly (2 %) in 3 of 3 (scripts/bench_cascade.py). A zero-force policy falls within 1 s (about -125).
 defaults:
   - override /env: cartpole_cascade
   - override /algo: cacla
@@ -20,6 +23,7 @@ train:
 env:
   num_envs: 256
 algo:
+  actor_odd: true
   frames_per_batch: 4096
   estimator: td_lambda
   lmbda: 0.9

@@ -4,12 +4,13 @@
 # V(x) over theta in [-pi, pi] and thetadot in [-20, 20] rad/s (the swing-up stays within it; the
 # env's +-15 pi box put 6.7 rad/s between cores), 256 copies from random starts, TD(lambda = 0.95)
 # over 4 steps per copy per update, Adam 0.1, sigma 0.5 -> 0.05 of the half-range linearly over
-# the 4M env steps. Measured (scripts/bench_dc_motor_actor_critic.py --seeds 0 1 2 3 4, 100 unseen
-# starts near hanging down, success = |theta| < 0.1 rad and |thetadot| < 1 rad/s by 3 s and kept
-# to 5 s): 100 % in seeds 0, 1 and 4, 0 % in seeds 2 and 3, whose mean policy only just outweighs
-# gravity near the top (u ~ -4 theta V against the 4.0 sin(theta) V that holds it) and creeps in
-# too slowly to be within 0.1 rad by 3 s. With the env's box: 100 % in seed 0 only. The goal (100 %
-# in every seed) is NOT met by this preset.
+# the 4M env steps. The online learner does not settle: its mean policy swings up from every start
+# at some checkpoints and creeps in too slowly at others (seeds 2 and 3 end at 0 %), so the run
+# evaluates every 102,400 steps on 16 starts near hanging down (eval.env_kwargs, the eval env's own
+# generator) and keeps the policy with the most starts upright at 3 s, then the best return
+# (eval.keep_best: checkpoints/best.pt). Measured (scripts/bench_dc_motor_actor_critic.py --seeds
+# 0 1 2 3 4, the kept policy on 100 other starts near hanging down, success = |theta| < 0.1 rad
+# and |thetadot| < 1 rad/s by 3 s and kept to 5 s): 100 % in each of the 5 seeds.
 defaults:
   - override /env: dc_motor_pendulum
   - override /algo: cacla
@@ -44,7 +45,12 @@ algo:
     end: 0.05
     steps: 4000000
 eval:
-  every: 204800
+  every: 102400
+  episodes: 16
+  keep_best: true
+  env_kwargs:
+    random_start: false
+    start_spread: [0.2, 1.0]
 checkpoint:
   every: 1000000
 logger:

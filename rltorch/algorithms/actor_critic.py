@@ -43,7 +43,7 @@ class ActorCritic(Algorithm):
     discrete_actions = False
     uses_actor = True
     surface_labels = ("critic V(x)", "actor h(x)")
-    state_keys = ("actor_rule", "update", "estimator", "optimizer", "actor_squash", "input_norm")
+    state_keys = ("actor_rule", "update", "estimator", "optimizer", "actor_squash", "actor_odd", "input_norm")
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
@@ -52,7 +52,9 @@ class ActorCritic(Algorithm):
         check_choice(algo["update"], "algo.update", UPDATES)  # DictConfig.update is a method
         check_choice(algo.estimator, "algo.estimator", ESTIMATORS)
         check_choice(algo.optimizer, "algo.optimizer", OPTIMIZERS)
-        self.actor = build_actor(cfg.actor, self.network_info, squash=algo.actor_squash)
+        self.actor = build_actor(
+            cfg.actor, self.network_info, squash=algo.actor_squash, odd=bool(algo.actor_odd)
+        )
         self.critic = build_state_value(cfg.approximator, self.network_info)
         self.exploration = build_gaussian_exploration(algo.exploration, info)
         self.acting_policy = self.policy(self.actor, self.exploration)

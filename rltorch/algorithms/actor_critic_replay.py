@@ -38,7 +38,7 @@ class ReplayActorCritic(Algorithm):
     discrete_actions = False
     uses_actor = True
     surface_labels = ("critic Q(x, h(x))", "actor h(x)")
-    state_keys = ("loss", "buffer_size", "actor_squash", "input_norm", "her.enabled")
+    state_keys = ("loss", "buffer_size", "actor_squash", "actor_odd", "input_norm", "her.enabled")
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
@@ -52,7 +52,9 @@ class ReplayActorCritic(Algorithm):
         low, high = algo.get("target_low"), algo.get("target_high")
         if low is not None and high is not None and float(low) >= float(high):
             raise ConfigError(f"algo.target_low ({low}) must be < algo.target_high ({high})")
-        self.actor = build_actor(cfg.actor, self.network_info, squash=algo.actor_squash)
+        self.actor = build_actor(
+            cfg.actor, self.network_info, squash=algo.actor_squash, odd=bool(algo.actor_odd)
+        )
         self.kind = algo.loss
         twin = self.kind == "td3"
         self.critics = [

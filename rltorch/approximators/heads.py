@@ -107,21 +107,38 @@ class LinearPolicy(LinearHead):
     ``squash="tanh"``: h = mid + half * tanh(phi(x)^T vartheta), smooth at the bounds (what a
     gradient through dQ/du needs). :meth:`unclipped` is the mean before clipping: the actor rules
     regress it toward the explored action, so a mean outside the bounds still gets a gradient.
+    ``odd``: z(x) = (phi(x) - phi(-x))^T vartheta / 2, so h(-x) = -h(x) exactly (symmetric bounds):
+    the mirror image of every state gets the mirrored action, and h(0) = 0.
     """
 
-    def __init__(self, features: FeatureMap, action_low, action_high, *, squash: str = "clip", **kwargs):
+    def __init__(
+        self,
+        features: FeatureMap,
+        action_low,
+        action_high,
+        *,
+        squash: str = "clip",
+        odd: bool = False,
+        **kwargs,
+    ):
         low = torch.as_tensor(action_low, dtype=torch.get_default_dtype()).reshape(-1)
         high = torch.as_tensor(action_high, dtype=torch.get_default_dtype()).reshape(-1)
         if low.shape != high.shape or not (high > low).all():
             raise ConfigError(f"action bounds need low < high, got low={low.tolist()} high={high.tolist()}")
         check_choice(squash, "actor_squash", SQUASHES)
+        if odd and not torch.equal(low, -high):
+            raise ConfigError(
+                f"actor_odd needs action bounds symmetric about 0, got low={low.tolist()} high={high.tolist()}"
+            )
         super().__init__(features, low.numel(), **kwargs)
-        self.squash = squash
+        self.squash, self.odd = squash, bool(odd)
         self.register_buffer("action_low", low)
         self.register_buffer("action_high", high)
 
     def unclipped(self, x):
         z = super().forward(x)
+        if self.odd:
+            z = (z - super().forward(-x)) / 2
         if self.squash == "tanh":
             return (self.action_high + self.action_low) / 2 + (
                 self.action_high - self.action_low

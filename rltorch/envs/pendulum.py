@@ -20,11 +20,12 @@ collectors already do).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.data import Binary, Bounded, Composite, Unbounded
 
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.errors import ConfigError, check_finite_action, check_positive
@@ -52,6 +53,7 @@ class _BatchedPendulum(BatchedTorchEnv):
     max_action: float
     obs_dim: int
     state_dim = 2  # (theta, thetadot)
+    success_tolerance: tuple[float, float] | None = None  # is_success: |theta| < a and |thetadot| < b
 
     def __init__(self, batch_size, *, max_steps, dtype, device, seed):
         super().__init__(device=device, batch_size=_as_batch_size(batch_size))
@@ -96,6 +98,10 @@ class _BatchedPendulum(BatchedTorchEnv):
             **state_entries(),
             shape=shape,
         )
+        if self.success_tolerance is not None:
+            self.observation_spec["is_success"] = Binary(
+                n=1, shape=(*shape, 1), dtype=torch.bool, device=self.device
+            )
         self.state_spec = Composite(**state_entries(), shape=shape)
         self._set_control_specs(self.max_action)
 
@@ -122,9 +128,19 @@ class _BatchedPendulum(BatchedTorchEnv):
     def _given_state(self, state: torch.Tensor) -> torch.Tensor:
         return torch.stack([angle_normalize(state[..., 0]), state[..., 1]], -1)
 
+    def _success(self, state: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``is_success`` [..., 1] where the env has a target set (``success_tolerance``), else nothing."""
+        if self.success_tolerance is None:
+            return {}
+        angle, speed = self.success_tolerance
+        inside = (angle_normalize(state[..., 0]).abs() < angle) & (state[..., 1].abs() < speed)
+        return {"is_success": inside.unsqueeze(-1)}
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         state = self._reset_state(tensordict, kwargs.get("set_state"))
-        return self._reset_output(tensordict, observation=self.observation_from_state(state), state=state)
+        return self._reset_output(
+            tensordict, observation=self.observation_from_state(state), state=state, **self._success(state)
+        )
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = check_finite_action(tensordict.get("action"))
@@ -140,6 +156,7 @@ class _BatchedPendulum(BatchedTorchEnv):
                 "done": truncated.clone(),
                 "terminated": torch.zeros_like(truncated),
                 "truncated": truncated,
+                **self._success(state),
             },
             batch_size=tensordict.batch_size,
             device=self.device,
@@ -207,6 +224,27 @@ class TorchPendulumEnv(_BatchedPendulum):
         return torch.stack([new_th, new_thdot], dim=-1), (-costs).unsqueeze(-1)
 
 
+def _start_spread(spread, random_start: bool) -> torch.Tensor | None:
+    if spread is None:
+        return None
+    values = list(spread) if isinstance(spread, Sequence) and not isinstance(spread, str) else None
+    if (
+        values is None
+        or len(values) != 2
+        or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < math.inf for v in values
+        )
+    ):
+        raise ConfigError(
+            f"start_spread must be two finite numbers >= 0 (theta and thetadot half-widths), got {spread!r}"
+        )
+    if random_start:
+        raise ConfigError(
+            "start_spread and random_start=True exclude each other: choose one start distribution"
+        )
+    return torch.tensor([float(v) for v in values])
+
+
 class DCMotorPendulumEnv(_BatchedPendulum):
     """The DC-motor inverted pendulum of Busoniu's deck 000 (swing-up).
 
@@ -214,8 +252,11 @@ class DCMotorPendulumEnv(_BatchedPendulum):
     upright. Each Ts = 0.005 s step holds u and integrates ``substeps`` RK4 steps of Ts /
     substeps (default one), then wraps theta to [-pi, pi) and clips thetadot to [-15 pi, 15 pi].
     Reward of the state before the step and the applied (clipped) action:
-    r = -(5 theta^2 + 0.1 thetadot^2) - u^2; discount 0.98. Starts hanging down (-pi, 0), or with
-    ``random_start`` at theta ~ U[-pi, pi), thetadot ~ U[-2 pi, 2 pi). Observation = state.
+    r = -(5 theta^2 + 0.1 thetadot^2) - u^2; discount 0.98. Starts hanging down (-pi, 0), with
+    ``start_spread`` = (a, b) at (pi + U(-a, a), U(-b, b)) (the swing-up benchmark's starts are
+    (0.2, 1)), or with ``random_start`` at theta ~ U[-pi, pi), thetadot ~ U[-2 pi, 2 pi).
+    Observation = state. ``is_success``: the swing-up's target set, |theta| < 0.1 rad and
+    |thetadot| < 1 rad/s (``rltorch.planning.fuzzy.dc_motor_swing_up``).
     """
 
     m = 0.055
@@ -231,6 +272,7 @@ class DCMotorPendulumEnv(_BatchedPendulum):
     state_bounds = StateBounds(torch.tensor([-math.pi, -15 * math.pi]), torch.tensor([math.pi, 15 * math.pi]))
     random_start_high = torch.tensor([math.pi, 2 * math.pi])
     reward_weights = (5.0, 0.1, 1.0)
+    success_tolerance = (0.1, 1.0)
 
     def __init__(
         self,
@@ -241,6 +283,7 @@ class DCMotorPendulumEnv(_BatchedPendulum):
         dt: float = 0.005,
         substeps: int = 1,
         random_start: bool = False,
+        start_spread: Sequence[float] | None = None,
         dtype=torch.float32,
         device="cpu",
         seed: int | None = None,
@@ -253,6 +296,7 @@ class DCMotorPendulumEnv(_BatchedPendulum):
         if not isinstance(random_start, bool):
             raise ConfigError(f"random_start must be True or False, got {random_start!r}")
         self.random_start = random_start
+        self.start_spread = _start_spread(start_spread, random_start)
         super().__init__(batch_size, max_steps=max_steps, dtype=dtype, device=device, seed=seed)
 
     def _observation_box(self):
@@ -262,6 +306,9 @@ class DCMotorPendulumEnv(_BatchedPendulum):
         if self.random_start:
             state = self._uniform(self.random_start_high)
             return torch.stack([angle_normalize(state[..., 0]), state[..., 1]], -1)
+        if self.start_spread is not None:
+            state = self._uniform(self.start_spread)
+            return torch.stack([angle_normalize(math.pi + state[..., 0]), state[..., 1]], -1)
         state = torch.zeros((*self.batch_size, 2), dtype=self.dtype, device=self.device)
         state[..., 0] = -math.pi
         return state

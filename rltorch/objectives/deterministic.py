@@ -109,9 +109,19 @@ class DeterministicActorCriticLoss(LossModule):
         return loss, {"td_error": td_error, "pred_value": predictions[0].detach(), "target_value": y}
 
     def loss_actor(self, data: TensorDictBase) -> torch.Tensor:
+        """The critic's parameters are held fixed (no gradient for them is computed: the actor step
+        needs dQ/du only, and the critic's own step zeroes its gradients anyway)."""
         z = data.get(self.observation_key)
         u = self.actor(z)
-        loss = -self.critics[0](z, u).mean()
+        critic = self.critics[0]
+        trainable = [p for p in critic.parameters() if p.requires_grad]
+        for parameter in trainable:
+            parameter.requires_grad_(False)
+        try:
+            loss = -critic(z, u).mean()
+        finally:
+            for parameter in trainable:
+                parameter.requires_grad_(True)
         if self.action_l2 > 0:
             loss = loss + self.action_l2 * ((u - self.action_mid) / self.action_half).square().mean()
         return loss

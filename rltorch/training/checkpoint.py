@@ -21,6 +21,7 @@ FORMAT = "rltorch.training.checkpoint"
 VERSION = 3  # 2: the algorithm's state under "algorithm", the config fingerprint; 3: replay actor-critic targets as modules
 REQUIRED = ("counters", "fingerprint", "algorithm", "rng")
 _NAME = re.compile(r"^step_(\d+)\.pt$")
+BEST_FILE = "best.pt"  # eval.keep_best: the best-evaluated policy (modules only), beside the step checkpoints
 
 
 def checkpoint_path(directory: Path, env_steps: int) -> Path:

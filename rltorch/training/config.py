@@ -121,6 +121,7 @@ class ActorCriticConfig:
     actor_squash: str = (
         "clip"  # clip (h = phi^T vartheta, clipped when acting) | tanh (h = mid + half tanh(phi^T vartheta))
     )
+    actor_odd: bool = False  # h(-x) = -h(x) by construction, h = (g(x) - g(-x)) / 2: for plants symmetric under (x, u) -> (-x, -u) (cart-pole, pendulums); needs symmetric action bounds
     var_beta: float = 0.001  # CACLA+Var: var <- (1 - beta) var + beta Delta^2
     var_init: float = 1.0  # CACLA+Var: var_0
     max_repeats: int = 20  # CACLA+Var: cap on ceil(Delta / sqrt(var)) per update
@@ -148,6 +149,7 @@ class ReplayActorCriticConfig:
     critic_lr: float = 1e-3  # critic learning rate (Adam)
     actor_lr: float = 1e-3  # actor learning rate (Adam)
     actor_squash: str = "tanh"  # tanh | clip (see algo=actor_critic)
+    actor_odd: bool = False  # h(-x) = -h(x) by construction (see algo=actor_critic)
     batch_size: int = 256  # transitions per update
     buffer_size: int = 200_000  # replay buffer capacity (transitions)
     learning_starts: int = 1_000  # env steps of uniformly random actions before the first update
@@ -296,6 +298,9 @@ class EvalConfig:
     every: int = 2_000  # env steps between greedy evaluations; 0 = only at the end
     episodes: int = 16  # episodes per evaluation, run in parallel on a batched copy of the env
     seed: int = 12_345  # seed of the evaluation env (the same start states at every evaluation)
+    # constructor arguments of the evaluation env over env.kwargs (e.g. its start distribution)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    keep_best: bool = False  # save the best-evaluated policy (success, then return): checkpoints/best.pt
 
 
 @dataclass

@@ -83,7 +83,13 @@ def build_parts(cfg, *, env_seed: int) -> Parts:
     kind = {"discrete": cls.discrete_actions, "algorithm": cfg.algo.name, "device": device}
     env = build_env(cfg.env, seed=env_seed, **kind)
     info = env_info(cfg.env, env)
-    eval_env = build_env(cfg.env, num_envs=cfg.eval.episodes, seed=cfg.eval.seed, **kind)
+    eval_env = build_env(
+        cfg.env,
+        num_envs=cfg.eval.episodes,
+        seed=cfg.eval.seed,
+        kwargs_override=dict(cfg.eval.get("env_kwargs") or {}),
+        **kind,
+    )
     algorithm = cls(cfg, info).to(device)
     return Parts(env=env, eval_env=eval_env, info=info, algorithm=algorithm, env_seed=int(env_seed))
 
@@ -448,6 +454,8 @@ class Run:
                 **result.as_dict(),
             }
         )
+        if self.cfg.eval.get("keep_best") and best_eval(self.eval_history) is self.eval_history[-1]:
+            self.save_best()
         success = "" if result.success_rate is None else f"  success {result.success_rate:5.2f}"
         self.logger.note(
             f"step {step:>8d}  eval return {result.return_mean:9.2f} +- {result.return_std:7.2f}{success}  "
@@ -572,6 +580,19 @@ class Run:
         torch.set_rng_state(state["rng"]["torch"])  # after the collector's construction drew from it
         return restored
 
+    def save_best(self) -> Path:
+        """``checkpoints/best.pt``: the networks (no optimizer or replay state) of the newest evaluation."""
+        return ckpt.save_checkpoint(
+            self.run_dir / CHECKPOINT_DIR / ckpt.BEST_FILE,
+            {
+                "counters": self.counters.as_dict(),
+                "fingerprint": fingerprint(self.cfg),
+                "algorithm": {"modules": self.parts.algorithm.state_dict()},
+                "rng": {"torch": torch.get_rng_state()},
+                "eval": dict(self.eval_history[-1]),
+            },
+        )
+
     def save(self) -> Path:
         self.logger.flush()
         directory = self.run_dir / CHECKPOINT_DIR
@@ -609,15 +630,39 @@ def surface_figure(parts: Parts, *, title: str | None = None, device: str = "cpu
     )
 
 
-def load_run(run_dir: str | Path) -> tuple[DictConfig, Parts]:
-    """A run directory's config and its parts restored from the newest checkpoint (for notebooks)."""
+def load_run(run_dir: str | Path, *, best: bool = False) -> tuple[DictConfig, Parts]:
+    """A run directory's config and its parts restored from the newest checkpoint (for notebooks);
+    ``best``: the best-evaluated policy instead (``checkpoints/best.pt`` of ``eval.keep_best``)."""
     cfg = load_run_config(run_dir)
-    path = ckpt.latest_checkpoint(Path(run_dir) / CHECKPOINT_DIR)
-    if path is None:
-        raise ConfigError(f"{run_dir} holds no checkpoint")
+    directory = Path(run_dir) / CHECKPOINT_DIR
+    path = directory / ckpt.BEST_FILE if best else ckpt.latest_checkpoint(directory)
+    if path is None or not path.is_file():
+        what = f"no {ckpt.BEST_FILE} (was it trained with eval.keep_best=true?)" if best else "no checkpoint"
+        raise ConfigError(f"{run_dir} holds {what}")
     parts = build_parts(cfg, env_seed=int(cfg.seed))
-    restore(parts, ckpt.load_checkpoint(path), path, cfg)
+    state = ckpt.load_checkpoint(path)
+    if best:
+        restore_policy(parts, state, path, cfg)
+    else:
+        restore(parts, state, path, cfg)
     return cfg, parts
+
+
+def _check_fingerprint(state: dict, path: Path, cfg) -> None:
+    saved, current = state["fingerprint"], fingerprint(cfg)
+    for key in sorted(set(saved) | set(current)):
+        if saved.get(key, "<absent>") != current.get(key, "<absent>"):
+            raise ConfigError(
+                f"checkpoint {path} belongs to another run: it was written with {key}="
+                f"{saved.get(key, '<absent>')!r}, this run has {key}={current.get(key, '<absent>')!r}"
+            )
+
+
+def _mismatch(path: Path, error: Exception) -> ConfigError:
+    return ConfigError(
+        f"checkpoint {path} does not match this run's config ({type(error).__name__}: "
+        f"{str(error).splitlines()[0] if str(error) else ''})"
+    )
 
 
 def restore(parts: Parts, state: dict, path: Path, cfg) -> tuple[Counters, list[dict]]:
@@ -626,23 +671,40 @@ def restore(parts: Parts, state: dict, path: Path, cfg) -> tuple[Counters, list[
     A checkpoint written under another config (its :func:`fingerprint` differs) is refused
     naming the first differing key; a mismatch found while loading is a ConfigError naming the file.
     """
-    saved, current = state["fingerprint"], fingerprint(cfg)
-    for key in sorted(set(saved) | set(current)):
-        if saved.get(key, "<absent>") != current.get(key, "<absent>"):
-            raise ConfigError(
-                f"checkpoint {path} belongs to another run: it was written with {key}="
-                f"{saved.get(key, '<absent>')!r}, this run has {key}={current.get(key, '<absent>')!r}"
-            )
+    _check_fingerprint(state, path, cfg)
     try:
         parts.algorithm.load_checkpoint_state(state["algorithm"])
         torch.set_rng_state(state["rng"]["torch"])
         counters = Counters(**state["counters"])
     except (KeyError, RuntimeError, ValueError, TypeError) as error:
-        raise ConfigError(
-            f"checkpoint {path} does not match this run's config ({type(error).__name__}: "
-            f"{str(error).splitlines()[0] if str(error) else ''})"
-        ) from None
+        raise _mismatch(path, error) from None
     return counters, list(state.get("eval_history", []))
+
+
+def restore_policy(parts: Parts, state: dict, path: Path, cfg) -> dict:
+    """Loads a policy file's networks (``best.pt``: modules, no optimizer or replay state) into
+    freshly built parts; returns the evaluation it was saved for."""
+    _check_fingerprint(state, path, cfg)
+    try:
+        parts.algorithm.load_state_dict(state["algorithm"]["modules"])
+    except (KeyError, RuntimeError, ValueError, TypeError) as error:
+        raise _mismatch(path, error) from None
+    return dict(state.get("eval", {}))
+
+
+def eval_score(entry: dict) -> tuple[float, float]:
+    """What ``eval.keep_best`` maximises: the success rate where the env has one, then the mean return."""
+    success = entry.get("success_rate")
+    return (-math.inf if success is None else float(success), float(entry["return_mean"]))
+
+
+def best_eval(eval_history: list[dict]) -> dict | None:
+    """The first evaluation with the highest :func:`eval_score` (NaN returns never win)."""
+    best = None
+    for entry in eval_history:
+        if math.isfinite(entry["return_mean"]) and (best is None or eval_score(entry) > eval_score(best)):
+            best = entry
+    return best
 
 
 def _due(step: int, previous: int, every: int) -> bool:
@@ -979,5 +1041,14 @@ def _finish(run: Run, stopped_early: bool) -> dict:
         "stopped_early": stopped_early,
         "segments": counters.segments,
         "final_checkpoint": final_checkpoint,
+        "best": _best_summary(run),
         "run_dir": str(run.run_dir),
     }
+
+
+def _best_summary(run: Run) -> dict | None:
+    """summary.json's ``best`` under ``eval.keep_best``: the evaluation ``best.pt`` holds, and its path."""
+    best = best_eval(run.eval_history) if run.cfg.eval.get("keep_best") else None
+    if best is None:
+        return None
+    return {**best, "checkpoint": str(run.run_dir / CHECKPOINT_DIR / ckpt.BEST_FILE)}
