@@ -19,6 +19,10 @@ with the learned mean policy (the algorithm's ``eval_policy``, deterministic, no
   for 20 s (1000 steps) in one batched env of 100 copies; reported: the fraction of copies that
   never terminate (|x| > 2.4 m or |theta| > 0.4 rad). The goal is 100 % in every seed.
 
+Also, from checkpoints every 49,152 env steps: the first whose mean policy tracks the 0.5 m step
+(no termination, |theta| <= 0.2 rad throughout, x within 5 % of the reference from some time on
+to the end of the 20 s response), with its env steps, simulated and training seconds.
+
 Medians over the seeds follow the table.
 """
 
@@ -41,6 +45,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp  
 
 from rltorch.control.response import STEP, step_metrics, step_response  # noqa: E402
 from rltorch.envs import make_env  # noqa: E402
+from rltorch.training import checkpoint as ckpt  # noqa: E402
 from rltorch.training import compose_config, train  # noqa: E402
 from scripts.demo_cascade import parts_at  # noqa: E402
 
@@ -50,6 +55,7 @@ DURATION_STEPS = 1000  # 20 s at tau = 0.02 s
 THETA_START = 0.1  # rad, the pole angle box of the starts
 X_START = 0.5  # m, the cart position box of the starts
 THETA_LIMIT = 0.2  # rad, the step response's "stays within" bound
+SCAN_EVERY = 12 * 4096  # env steps between the checkpoints scanned for the first tracking policy
 
 
 def env_kwargs(cfg) -> dict:
@@ -93,6 +99,30 @@ def random_starts(cfg, policy, seed: int) -> dict:
     }
 
 
+def tracks(response: dict, metrics: dict) -> bool:
+    """The step is tracked: no termination, |theta| <= THETA_LIMIT throughout, and x within
+    5 % of the reference from some time on to the end of the 20 s response."""
+    return (
+        not response["terminated"]
+        and metrics["max_abs_theta_rad"] <= THETA_LIMIT
+        and math.isfinite(metrics["settling_time_5pct_s"])
+    )
+
+
+def first_tracking(cfg, checkpoints: list[Path], tau: float) -> dict:
+    """The first checkpoint whose mean policy tracks the 0.5 m step: its env steps, simulated and
+    training seconds (None where none does)."""
+    for path in checkpoints:
+        parts = parts_at(cfg, path)
+        response = step_response(cfg, parts.algorithm.eval_policy)
+        if tracks(response, step_metrics(response["t"], response["x"], response["theta"])):
+            counters = ckpt.load_checkpoint(path)["counters"]
+            steps = int(counters["env_steps"])
+            train_s = float(counters["wall_time_s"]) - float(counters["eval_wall_time_s"])
+            return {"track_steps": steps, "track_simulated_s": steps * tau, "track_train_s": train_s}
+    return {"track_steps": None, "track_simulated_s": None, "track_train_s": None}
+
+
 def bench_seed(seed: int, overrides: list[str]) -> dict:
     cfg = compose_config(
         [
@@ -100,15 +130,17 @@ def bench_seed(seed: int, overrides: list[str]) -> dict:
             f"seed={seed}",
             "logger=quiet",
             "eval.every=0",
-            "checkpoint.every=0",
+            f"checkpoint.every={SCAN_EVERY}",
+            "checkpoint.keep=1000",
             *overrides,
         ]
     )
+    tau = float(make_env("cartpole_cascade", batch_size=1, seed=0, **env_kwargs(cfg)).tau)
     with tempfile.TemporaryDirectory() as tmp:
         summary = train(cfg, Path(tmp) / "run")
         parts = parts_at(cfg, Path(summary["final_checkpoint"]))
+        first = first_tracking(cfg, ckpt.list_checkpoints(Path(tmp) / "run" / "checkpoints"), tau)
     policy = parts.algorithm.eval_policy
-    tau = float(make_env("cartpole_cascade", batch_size=1, seed=0, **env_kwargs(cfg)).tau)
     response = step_response(cfg, policy)
     metrics = step_metrics(response["t"], response["x"], response["theta"])
     starts = random_starts(cfg, policy, seed)
@@ -127,7 +159,14 @@ def bench_seed(seed: int, overrides: list[str]) -> dict:
         "duration_s": metrics["duration_s"],
         "final_x": metrics["final_x_m"],
         **{f"starts_{key}": value for key, value in starts.items()},
+        **first,
     }
+
+
+def tracked(row: dict) -> str:
+    if row["track_steps"] is None:
+        return "never"
+    return f"{row['track_steps']:,} ({row['track_simulated_s']:,.0f} s, {row['track_train_s']:.1f} s)"
 
 
 def fmt(value: float, spec: str, missing: str = "n/a") -> str:
@@ -168,20 +207,21 @@ def main(argv=None) -> list[dict]:
             flush=True,
         )
     print(
-        "\n| seed | env steps | simulated s | training s | rise s | overshoot % | 2% settling s "
+        "\n| seed | first tracks the step: env steps (simulated s, training s) | env steps | simulated s "
+        "| training s | rise s | overshoot % | 2% settling s "
         f"| max abs theta rad | stays within {THETA_LIMIT} rad | {STARTS} starts up for 20 s |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|:---:|---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|---:|")
     for row in rows:
         print(
-            f"| {row['seed']} | {row['env_steps']} | {row['simulated_s']:.0f} | {row['train_s']:.1f} | "
+            f"| {row['seed']} | {tracked(row)} | {row['env_steps']} | {row['simulated_s']:.0f} | {row['train_s']:.1f} | "
             f"{fmt(row['rise_s'], '.2f')} | {row['overshoot_pct']:.1f} | "
             f"{fmt(row['settling_s'], '.2f', 'not settled')} | {row['max_theta']:.3f} | "
             f"{'yes' if row['within'] else 'no'} | {row['starts_fraction_up'] * 100:.0f} % |"
         )
     settled = [r for r in rows if math.isfinite(r["settling_s"])]
     print(
-        f"| median | {median(r['env_steps'] for r in rows):.0f} | {median(r['simulated_s'] for r in rows):.0f} | "
+        f"| median | {median(r['track_steps'] for r in rows):.0f} | {median(r['env_steps'] for r in rows):.0f} | {median(r['simulated_s'] for r in rows):.0f} | "
         f"{median(r['train_s'] for r in rows):.1f} | {fmt(median(r['rise_s'] for r in rows), '.2f')} | "
         f"{median(r['overshoot_pct'] for r in rows):.1f} | "
         f"{fmt(median(r['settling_s'] for r in settled), '.2f')} ({len(settled)}/{len(rows)} settled) | "
