@@ -264,14 +264,17 @@ def throughput() -> None:
 
     torch.set_num_threads(1)
     steps = 3000
-    raw = gym.make(ENV_ID)
-    raw.reset(seed=0)
-    began = time.perf_counter()
-    for _ in range(steps):
-        _, _, _, truncated, _ = raw.step(raw.action_space.sample())
-        if truncated:
-            raw.reset()
-    rows = [("raw gymnasium FetchReach-v4, 1 env, this process", steps / (time.perf_counter() - began))]
+    rows = []
+    for env_id in (ENV_ID, "FetchPush-v4"):
+        raw = gym.make(env_id)
+        raw.reset(seed=0)
+        began = time.perf_counter()
+        for _ in range(steps):
+            _, _, _, truncated, _ = raw.step(raw.action_space.sample())
+            if truncated:
+                raw.reset()
+        rows.append((f"raw gymnasium {env_id}, 1 env, this process", steps / (time.perf_counter() - began)))
+        raw.close()
 
     def rate(env, label: str) -> None:
         env.rollout(50, break_when_any_done=False)
@@ -285,6 +288,7 @@ def throughput() -> None:
             make_env("fetch_reach", batch_size=copies, seed=0),
             f"FetchEnv sync, {copies} copies, this process",
         )
+    rate(make_env("fetch_push", batch_size=4, seed=0), "FetchEnv FetchPush-v4 sync, 4 copies, this process")
     for copies in (2,):
         rate(
             make_env("fetch_reach", batch_size=copies, seed=0, vectorization="async"),
@@ -337,18 +341,24 @@ def throughput() -> None:
     multi.shutdown()
 
     torch.set_num_threads(1)  # the multi-process collectors' shutdown raised it
-    for hidden in ("[64,64]", "[256,256,256]"):
+    for experiment, hidden, batch_size in (
+        ("fetch_reach", "[64,64]", 256),
+        ("fetch_reach", "[256,256,256]", 256),
+        ("fetch_push", "[256,256,256]", 512),
+    ):
         cfg = compose_config(
             [
-                "experiment=fetch_reach",
+                f"experiment={experiment}",
                 "logger=quiet",
                 f"approximator.hidden={hidden}",
                 f"actor.hidden={hidden}",
+                f"algo.batch_size={batch_size}",
             ]
         )
         env = build_env(cfg.env, seed=0, discrete=False)
         algorithm = build_algorithm(cfg, env_info(cfg.env, env))
-        collector = Collector(env, algorithm.acting_policy, frames_per_batch=100, total_frames=1000)
+        frames = int(cfg.algo.frames_per_batch)  # whole episodes per copy, as HER needs
+        collector = Collector(env, algorithm.acting_policy, frames_per_batch=frames, total_frames=5 * frames)
         for batch in collector:
             algorithm.replay_buffer.extend(algorithm.transitions(batch))
         collector.shutdown()
@@ -366,13 +376,13 @@ def throughput() -> None:
         update = (time.perf_counter() - began) / 200
         rows.append(
             (
-                f"HER sample (batch 256), then DDPG update with {hidden} networks: updates/s",
+                f"{experiment}: HER sample (batch {batch_size}), then DDPG update with {hidden} networks: updates/s",
                 1 / (sample + update),
             )
         )
         rows.append(
             (
-                f"  of which HER sample + relabel ms / DDPG update ms ({hidden})",
+                f"  of which HER sample + relabel ms / DDPG update ms ({experiment}, {hidden}, batch {batch_size})",
                 f"{sample * 1e3:.2f} / {update * 1e3:.2f}",
             )
         )

@@ -28,6 +28,12 @@ AVERAGING_TRUNKS = {
     "prototype_rbf": lambda d: PrototypeFeatures(d, 8, hidden=(16,), embedding_dim=2, width=0.5),
     "prototype_rbf_top_k": lambda d: PrototypeFeatures(d, 8, hidden=(16,), embedding_dim=2, top_k=3),
     "prototype_rbf_sharp": lambda d: PrototypeFeatures(d, 8, hidden=(), width=0.3, temperature=0.05),
+    "prototype_rbf_annealed": lambda d: PrototypeFeatures(
+        d, 8, hidden=(16,), width=0.5, temperature=1.0, temperature_end=0.05, temperature_updates=30
+    ),
+    "prototype_rbf_balanced": lambda d: PrototypeFeatures(d, 8, hidden=(16,), top_k=3, load_balance=1.0),
+    "prototype_rbf_frozen_late": lambda d: PrototypeFeatures(d, 8, hidden=(16,), width=0.5, trunk_updates=20),
+    "prototype_rbf_bounded": lambda d: PrototypeFeatures(d, 8, hidden=(16,), top_k=3, bounded=True),
 }
 
 
@@ -41,12 +47,14 @@ AVERAGING_TRUNKS = {
     trunk=st.sampled_from(["frozen", "averaging", "standard"]),
     variant=st.sampled_from(sorted(AVERAGING_TRUNKS)),
     target_network=st.booleans(),
+    reduction=st.sampled_from(["mean", "per_parameter", "per_parameter_counted"]),
     seed=st.integers(0, 10_000),
 )
 def test_averaging_head_never_leaves_its_bound(
-    states, actions, gamma, alpha, scale, trunk, variant, target_network, seed
+    states, actions, gamma, alpha, scale, trunk, variant, target_network, reduction, seed
 ):
-    """max|theta_k| <= max(max|theta_0|, r_max / (1 - gamma)) for every step k (plain SGD, alpha <= 1)."""
+    """max|theta_k| <= max(max|theta_0|, r_max / (1 - gamma)) for every step k (plain SGD, alpha <= 1;
+    per_parameter steps, with and without the visit-count step size)."""
     generator = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)
     mdp = random_mdp(states, actions, generator)
@@ -58,6 +66,8 @@ def test_averaging_head_never_leaves_its_bound(
         update="averaging",
         trunk=trunk,
         delay_value=target_network,
+        reduction=reduction.removesuffix("_counted"),
+        head_count=5.0 if reduction.endswith("_counted") else 0.0,
     )
     head = [p for name, p in loss.named_parameters() if name.endswith("theta")]
     trunk_params = [p for name, p in loss.named_parameters() if not name.endswith("theta")]
@@ -139,6 +149,10 @@ def test_large_initial_parameters_diverge_the_standard_network_not_the_averaging
         ({"width": 0.0}, "width"),
         ({"top_k": 9}, "top_k"),
         ({"embedding_dim": 0}, "embedding_dim"),
+        ({"temperature_end": 0.0}, "temperature_end"),
+        ({"temperature_updates": 0}, "temperature_updates"),
+        ({"trunk_updates": -1}, "trunk_updates"),
+        ({"load_balance": -0.1}, "load_balance"),
     ],
 )
 def test_prototype_features_refuse_bad_input_naming_the_key(kwargs, key):
@@ -152,6 +166,9 @@ def test_prototype_features_refuse_bad_input_naming_the_key(kwargs, key):
         ("approximator.num_prototypes=1", "approximator.num_prototypes"),
         ("approximator.temperature=0", "approximator.temperature"),
         ("approximator.top_k=-1", "approximator.top_k"),
+        ("approximator.load_balance=-0.5", "approximator.load_balance"),
+        ("approximator.temperature_end=0", "approximator.temperature_end"),
+        ("approximator.trunk_updates=-1", "approximator.trunk_updates"),
     ],
 )
 def test_prototype_rbf_config_refuses_bad_input_naming_the_key(tmp_path, override, key):
@@ -167,3 +184,132 @@ def test_prototype_weights_are_normalized_and_sparse_with_top_k():
     weights = features(torch.randn(32, 3))
     assert torch.allclose(weights.sum(-1), torch.ones(32))
     assert bool((weights >= 0).all()) and bool(((weights > 0).sum(-1) <= 4).all())
+
+
+def _batch(observation, action, reward, next_observation):
+    n = observation.shape[0]
+    return TensorDict(
+        {
+            "observation": observation,
+            "action": action,
+            "next": {
+                "observation": next_observation,
+                "reward": reward.reshape(n, 1),
+                "terminated": torch.zeros(n, 1, dtype=torch.bool),
+                "done": torch.zeros(n, 1, dtype=torch.bool),
+            },
+        },
+        batch_size=[n],
+    )
+
+
+def _prototype_loss(features, **kwargs):
+    q = LinearQ(features, 2)
+    return ApproxQLoss(
+        TensorDictModule(q, ["observation"], ["action_value"]),
+        gamma=0.0,
+        update="averaging",
+        reduction="per_parameter",
+        **kwargs,
+    )
+
+
+def test_temperature_anneals_geometrically_per_update_and_survives_a_reload():
+    features = PrototypeFeatures(
+        2, 4, hidden=(), temperature=1.0, temperature_end=0.01, temperature_updates=4
+    )
+    loss = _prototype_loss(features)
+    batch = _batch(torch.rand(8, 2), torch.zeros(8, dtype=torch.long), torch.ones(8), torch.rand(8, 2))
+    seen = []
+    for _ in range(6):
+        loss(batch)
+        seen.append(features.temperature)
+    assert seen == pytest.approx([1.0, 0.1**0.5, 0.1, 0.1**1.5, 0.01, 0.01])
+    fresh_features = PrototypeFeatures(
+        2, 4, hidden=(), temperature=1.0, temperature_end=0.01, temperature_updates=4
+    )
+    fresh = _prototype_loss(fresh_features)
+    fresh.load_state_dict(loss.state_dict())
+    assert int(fresh.num_updates) == 6 and fresh_features.temperature == pytest.approx(0.01)
+
+
+def test_trunk_trains_for_trunk_updates_then_stays_fixed_while_the_head_learns():
+    torch.manual_seed(0)
+    features = PrototypeFeatures(2, 4, hidden=(8,), width=0.5, trunk_updates=2)
+    loss = _prototype_loss(features, trunk="standard")
+    optimizer = torch.optim.SGD(loss.parameters(), lr=0.5)
+    trunk = [p for name, p in loss.named_parameters() if not name.endswith("theta") and "target" not in name]
+    head = [p for name, p in loss.named_parameters() if name.endswith("theta") and "target" not in name]
+    with torch.no_grad():
+        head[0].uniform_(-1.0, 1.0)
+    batch = _batch(torch.rand(16, 2), torch.randint(2, (16,)), torch.rand(16) * 3, torch.rand(16, 2))
+    trunk_moved, head_moved = [], []
+    for _ in range(4):
+        trunk_before, head_before = [p.detach().clone() for p in trunk], head[0].detach().clone()
+        optimizer.zero_grad()
+        loss(batch)["loss_q"].backward()
+        optimizer.step()
+        trunk_moved.append(any(not torch.equal(a, p.detach()) for a, p in zip(trunk_before, trunk)))
+        head_moved.append(not torch.equal(head_before, head[0].detach()))
+    assert trunk_moved == [True, True, False, False]
+    assert head_moved == [True, True, True, True]
+
+
+def test_visit_count_step_size_moves_each_entry_c_over_c_plus_n_of_the_way():
+    """theta_{i,a} <- theta + alpha c / (c + n_{i,a}) (ybar - theta), n the weight received before."""
+    features = PrototypeFeatures(2, 3, hidden=(), width=0.5)
+    loss = _prototype_loss(features, trunk="frozen", head_count=2.0)
+    (theta,) = [p for name, p in loss.named_parameters() if name.endswith("theta") and "target" not in name]
+    optimizer = torch.optim.SGD([theta], lr=0.5)
+    observation = torch.tensor([[0.2, -0.4]]).expand(4, 2)
+    batch = _batch(observation, torch.ones(4, dtype=torch.long), torch.full((4,), 3.0), observation)
+    weights = features(observation[:1])[0].detach()
+    expected = torch.zeros(3)
+    for step in range(3):
+        optimizer.zero_grad()
+        loss(batch)["loss_q"].backward()
+        optimizer.step()
+        expected = expected + 0.5 * 2.0 / (2.0 + 4 * step * weights) * (3.0 - expected)
+        assert torch.allclose(theta.detach()[:, 1], expected, atol=1e-5)
+        assert torch.equal(theta.detach()[:, 0], torch.zeros(3))
+
+
+def test_load_balance_is_zero_at_uniform_use_and_evens_out_the_use_of_two_prototypes():
+    features = PrototypeFeatures(2, 2, hidden=(), width=0.3, load_balance=2.0)
+    assert float(features.balance_loss(torch.eye(2))) == pytest.approx(0.0, abs=1e-6)
+    assert float(features.balance_loss(torch.eye(2)[[0, 0, 0]])) == pytest.approx(2.0 * (2 - 1))
+    with torch.no_grad():
+        features.centers.copy_(torch.tensor([[-0.1, 0.0], [0.4, 0.0]]))
+    loss = _prototype_loss(features, trunk="standard")
+    observation = torch.rand(32, 2, generator=torch.Generator().manual_seed(0)) * 0.2 - 0.1
+    batch = _batch(observation, torch.zeros(32, dtype=torch.long), torch.zeros(32), observation)
+    optimizer = torch.optim.SGD([features.centers], lr=0.02)
+    with torch.no_grad():
+        before = float(features.balance_loss(features(observation)))
+    for _ in range(100):
+        optimizer.zero_grad()
+        loss(batch)["loss_q"].backward()
+        optimizer.step()
+    with torch.no_grad():
+        after = float(features.balance_loss(features(observation)))
+    assert before > 0.2 and after < 0.25 * before
+
+
+def test_top_k_weights_and_gradients_match_the_dense_softmax_restricted_to_the_k_nearest():
+    """The recomputed-logit top-k path equals softmax over the k largest of the full logits, grads too."""
+    torch.manual_seed(0)
+    features = PrototypeFeatures(3, 32, hidden=(8,), width=0.3, top_k=5, temperature=0.7)
+    x = torch.randn(16, 3)
+    weights = features(x)
+    upstream = torch.randn_like(weights)
+    fast = torch.autograd.grad((weights * upstream).sum(), [features.centers, features.log_width])
+    e = features.embedding(x)
+    distance = (e.unsqueeze(-2) - features.centers).pow(2).sum(-1)
+    logits = -0.5 * distance * torch.exp(-2 * features.log_width) / 0.7
+    kept = logits.topk(5, -1)
+    reference = torch.zeros_like(logits).scatter(-1, kept.indices, torch.softmax(kept.values, -1))
+    slow = torch.autograd.grad((reference * upstream).sum(), [features.centers, features.log_width])
+    assert torch.allclose(weights, reference, atol=1e-6)
+    for a, b in zip(fast, slow, strict=True):
+        assert torch.allclose(a, b, atol=1e-5)
+    assert float(fast[0].abs().sum()) > 0

@@ -385,6 +385,14 @@ class PrototypeFeatures(FeatureMap):
     largest weights and renormalises them (sparse averaging). w_i >= 0 and sum_i w_i = 1, so
     Q(x, u) = sum_i w_i(x) theta_{i,u} is a convex combination of the head (deck 001's averager;
     README, "Averaging RL for feed-forward networks").
+
+    Training schedule, read by :class:`~rltorch.objectives.ApproxQLoss` at update k
+    (:meth:`set_progress`): T_k = T (T_end / T)^min(k / K, 1) with K = ``temperature_updates``
+    (``temperature_end`` None: T_k = T); the trunk trains during the first ``trunk_updates``
+    updates only (0: always), after which w is a fixed normalised feature map; ``load_balance``
+    lambda adds lambda (N sum_i wbar_i^2 - 1) >= 0 to the trunk's loss, wbar the batch mean of w
+    (0 exactly when every prototype gets the same mean weight). ``bounded``: e = tanh(MLP(x)) stays
+    in [-1, 1]^d, the box the centres start in.
     """
 
     def __init__(
@@ -397,6 +405,11 @@ class PrototypeFeatures(FeatureMap):
         width: float = 0.1,
         temperature: float = 1.0,
         top_k: int = 0,
+        temperature_end: float | None = None,
+        temperature_updates: int = 10_000,
+        trunk_updates: int = 0,
+        load_balance: float = 0.0,
+        bounded: bool = False,
     ):
         super().__init__()
         check_choice(activation, "activation", ACTIVATIONS)
@@ -410,7 +423,21 @@ class PrototypeFeatures(FeatureMap):
         if any(h < 1 for h in hidden):
             raise ConfigError(f"hidden must list positive layer sizes, got {hidden}")
         self.in_dim = int(in_dim)
-        self.temperature = check_positive(temperature, "temperature")
+        self.temperature = self.temperature_start = check_positive(temperature, "temperature")
+        self.temperature_end = (
+            self.temperature
+            if temperature_end is None
+            else check_positive(temperature_end, "temperature_end")
+        )
+        if int(temperature_updates) < 1:
+            raise ConfigError(f"temperature_updates must be >= 1, got {temperature_updates}")
+        if int(trunk_updates) < 0:
+            raise ConfigError(f"trunk_updates must be >= 0, got {trunk_updates}")
+        if not float(load_balance) >= 0 or not math.isfinite(float(load_balance)):
+            raise ConfigError(f"load_balance must be a finite number >= 0, got {load_balance}")
+        self.temperature_updates, self.trunk_updates = int(temperature_updates), int(trunk_updates)
+        self.load_balance = float(load_balance)
+        self.trunk_frozen = False
         width = check_positive(width, "width")
         self.top_k = int(top_k)
         self.num_features = int(num_prototypes)
@@ -419,6 +446,8 @@ class PrototypeFeatures(FeatureMap):
             for a, b in itertools.pairwise([self.in_dim, *hidden]):
                 layers += [nn.Linear(a, b), ACTIVATIONS[activation]()]
             layers.append(nn.Linear(hidden[-1], int(embedding_dim)))
+            if bounded:
+                layers.append(nn.Tanh())
             self.embedding = nn.Sequential(*layers)
         else:
             embedding_dim = self.in_dim
@@ -430,12 +459,34 @@ class PrototypeFeatures(FeatureMap):
     def normalized(self):
         return True
 
+    def set_progress(self, updates: int) -> None:
+        """T_k = T (T_end / T)^min(k / K, 1); the trunk frozen once k >= ``trunk_updates`` > 0."""
+        fraction = min(updates / self.temperature_updates, 1.0)
+        self.temperature = (
+            self.temperature_start * (self.temperature_end / self.temperature_start) ** fraction
+        )
+        self.trunk_frozen = 0 < self.trunk_updates <= updates
+
+    def balance_loss(self, weights: torch.Tensor) -> torch.Tensor:
+        """lambda (N sum_i wbar_i^2 - 1), wbar_i = mean_b w_i(x_b): >= 0, 0 at uniform use."""
+        mean = weights.reshape(-1, weights.shape[-1]).mean(0)
+        return self.load_balance * (self.num_features * mean.pow(2).sum() - 1)
+
     def forward(self, x):
+        """With ``top_k``, the k kept logits are recomputed from their centres, so the backward pass
+        touches [..., k] entries, not [..., N]."""
         e = self.embedding(self._check_input(x))
-        distance = (e.unsqueeze(-2) - self.centers).pow(2).sum(-1)
         precision = torch.exp(-2 * self.log_width.clamp(math.log(1e-3), math.log(1e3)))
-        logits = -0.5 * distance * precision / self.temperature
-        if self.top_k:
-            kept = logits.topk(self.top_k, -1)
-            return torch.zeros_like(logits).scatter(-1, kept.indices, torch.softmax(kept.values, -1))
-        return torch.softmax(logits, -1)
+        if not self.top_k:
+            return torch.softmax(self._logits(e, precision), -1)
+        with torch.no_grad():
+            logits = self._logits(e, precision)
+            index = logits.topk(self.top_k, -1, sorted=False).indices
+        distance = (e.unsqueeze(-2) - self.centers[index]).pow(2).sum(-1)
+        kept = -0.5 * distance * precision[index] / self.temperature
+        return torch.zeros_like(logits).scatter(-1, index, torch.softmax(kept, -1))
+
+    def _logits(self, e: torch.Tensor, precision: torch.Tensor) -> torch.Tensor:
+        """-||e - c_i||^2 / (2 s_i^2 T), with ||e - c||^2 = ||e||^2 + ||c||^2 - 2 e.c (one matmul)."""
+        distance = e.pow(2).sum(-1, keepdim=True) + self.centers.pow(2).sum(-1) - 2 * e @ self.centers.t()
+        return -0.5 * distance.clamp_min(0) * precision / self.temperature

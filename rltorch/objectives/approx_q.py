@@ -29,6 +29,7 @@ from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives.common import LossModule
 
+from rltorch.approximators.features import PrototypeFeatures
 from rltorch.approximators.heads import LinearQ
 from rltorch.choices import LOSS_FUNCTIONS, REDUCTIONS, TARGETS, TRUNK_MODES, UPDATES
 from rltorch.errors import ConfigError, check_choice, check_discount
@@ -57,6 +58,12 @@ class ApproxQLoss(LossModule):
             head entry's step is normalized by the batch weight it received (see
             ``_parameter_mass``); ``sum`` with plain SGD and learning rate
             alpha reproduces the per-sample update exactly, also for an ensemble of learners.
+        head_count: c > 0 (``per_parameter`` only) scales each head entry's step by c / (c + n_{i,a}),
+            n_{i,a} the weight it received in all earlier updates: a visit-count step size that
+            decays like 1 / n; 0 keeps alpha constant.
+
+    A :class:`PrototypeFeatures` trunk has its schedule (temperature, trunk freezing, load
+    balancing) advanced here, once per update (``num_updates``).
     """
 
     @dataclass
@@ -87,6 +94,7 @@ class ApproxQLoss(LossModule):
         loss_function: str = "l2",
         reduction: str = "mean",
         in_key: NestedKey = "observation",
+        head_count: float = 0.0,
     ):
         super().__init__()
         check_choice(update, "update", UPDATES)
@@ -115,8 +123,18 @@ class ApproxQLoss(LossModule):
         self.update, self.target, self.trunk = update, target, trunk
         self.double_q, self.delay_value = double_q, delay_value
         self.loss_function, self.reduction = loss_function, reduction
+        if head_count < 0 or (head_count and reduction != "per_parameter"):
+            raise ConfigError(
+                f"head_count must be >= 0, and 0 unless reduction='per_parameter'; got {head_count}"
+            )
+        self.head_count = float(head_count)
         self.set_keys(observation=value_network.in_keys[0])
         self.convert_to_functional(value_network, "value_network", create_target_params=delay_value)
+        if self._prototypes() is not None:
+            self.register_buffer("num_updates", torch.zeros((), dtype=torch.long))
+            self.register_load_state_dict_post_hook(ApproxQLoss._advance_schedule)
+        if self.head_count:
+            self.register_buffer("head_mass", torch.zeros(module.num_features, module.num_actions))
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -150,6 +168,17 @@ class ApproxQLoss(LossModule):
                 next_q, self.target, next_action=next_action, epsilon=epsilon, select_q=select_q
             )
 
+    def _prototypes(self) -> PrototypeFeatures | None:
+        return next(
+            (m for m in self._q_module().features.modules() if isinstance(m, PrototypeFeatures)), None
+        )
+
+    def _advance_schedule(self, *_) -> None:
+        """Sets a prototype trunk's schedule to update ``num_updates`` (also after a state load)."""
+        prototypes = self._prototypes()
+        if prototypes is not None:
+            prototypes.set_progress(int(self.num_updates))
+
     @staticmethod
     def _parameter_mass(weights: torch.Tensor, action: torch.Tensor, module: LinearQ) -> torch.Tensor:
         """m_{i,a_b} = sum_b' w_i(x_b') [a_b' = a_b]: the batch weight each taken theta_{i,a} gets.
@@ -165,6 +194,14 @@ class ApproxQLoss(LossModule):
         onehot = torch.nn.functional.one_hot(flat_a, module.num_actions).to(weights.dtype)
         mass = flat_w.t() @ onehot
         return mass.t()[flat_a].reshape(weights.shape).clamp_min(1e-12)
+
+    def _count_factor(self, weights: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """c / (c + n_{i,a_b}) per sample and prototype, then n_{i,a} += this batch's weight m_{i,a}."""
+        flat_a = action.reshape(-1)
+        factor = (self.head_count / (self.head_count + self.head_mass)).t()[flat_a].reshape(weights.shape)
+        onehot = torch.nn.functional.one_hot(flat_a, self.head_mass.shape[-1]).to(weights.dtype)
+        self.head_mass += weights.reshape(-1, weights.shape[-1]).t() @ onehot
+        return factor
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
@@ -182,12 +219,17 @@ class ApproxQLoss(LossModule):
             else 0.0
         )
 
+        self._advance_schedule()
         next_value = self._next_value(tensordict.get(("next", keys.observation)), tensordict, epsilon)
         target = td_target(reward, next_value, terminated, self.gamma)
 
         module = self._q_module()
+        prototypes = self._prototypes()
+        frozen = prototypes is not None and prototypes.trunk_frozen
+        balance = None
         with self.value_network_params.to_module(self.value_network):
-            phi = module.features(obs)
+            with torch.set_grad_enabled(torch.is_grad_enabled() and not frozen):
+                phi = module.features(obs)
             q = module.head(phi)
             q_taken = q.gather(-1, action.unsqueeze(-1)).squeeze(-1)
             if self.update == "standard":
@@ -200,8 +242,18 @@ class ApproxQLoss(LossModule):
                 weights = phi if self.trunk == "averaging" else phi.detach()
                 if self.reduction == "per_parameter":
                     weights = weights / self._parameter_mass(phi.detach(), action, module)
+                    if self.head_count:
+                        weights = weights * self._count_factor(phi.detach(), action)
                 loss = averaging_loss(weights, theta_taken, target)
-                if self.trunk == "standard" and any(p.requires_grad for p in module.features.parameters()):
+                if (
+                    prototypes is not None
+                    and prototypes.load_balance
+                    and self.trunk != "frozen"
+                    and not frozen
+                ):
+                    balance = prototypes.balance_loss(phi)
+                trainable = not frozen and any(p.requires_grad for p in module.features.parameters())
+                if self.trunk == "standard" and trainable:
                     trunk_q = (phi * theta_taken.detach()).sum(-1)
                     trunk_loss = standard_loss(trunk_q, target)
                     loss = loss + (
@@ -211,6 +263,10 @@ class ApproxQLoss(LossModule):
         td_error = (target - q_taken).detach()
         tensordict.set(keys.priority, td_error.abs().unsqueeze(-1), inplace=True)
         reduced = loss.mean() if self.reduction == "mean" else loss.sum()
+        if balance is not None:
+            reduced = reduced + balance
+        if prototypes is not None:
+            self.num_updates += 1
         return TensorDict(
             loss_q=reduced,
             td_error=td_error.abs().mean(),

@@ -495,6 +495,13 @@ def _prototype_rbf(cfg, space):
         width=check_positive(cfg.width, "approximator.width"),
         temperature=check_positive(cfg.temperature, "approximator.temperature"),
         top_k=int(cfg.top_k),
+        temperature_end=None
+        if cfg.temperature_end is None
+        else check_positive(cfg.temperature_end, "approximator.temperature_end"),
+        temperature_updates=int(cfg.temperature_updates),
+        trunk_updates=int(cfg.trunk_updates),
+        load_balance=float(cfg.load_balance),
+        bounded=bool(cfg.bounded),
     )
     box = space.observation_box()
     return trunk if box is None else OnInput(trunk, ScaleToUnitBox(*box), space.dim)

@@ -231,6 +231,11 @@ class PrototypeRBFConfig(MLPConfig):
     width: float = 0.1  # initial RBF width s_i in embedding units (trainable)
     temperature: float = 1.0  # T > 0 divides the logits; T -> 0 makes w one-hot (tabular)
     top_k: int = 0  # keep the k largest weights, renormalised; 0 keeps all
+    temperature_end: float | None = None  # T reached after temperature_updates (geometric); null: T
+    temperature_updates: int = 10_000  # updates over which T moves to temperature_end
+    trunk_updates: int = 0  # updates the trunk trains for, then stays fixed; 0: always trains
+    bounded: bool = False  # e(x) = tanh(MLP(x)) in [-1, 1]^d, where the centres start (hidden=[]: no-op)
+    load_balance: float = 0.0  # lambda >= 0: + lambda (N sum_i wbar_i^2 - 1), wbar the batch-mean w
     init: str = "zeros"
 
 
@@ -455,6 +460,10 @@ VALUE_RULES: dict[str, tuple] = {
     "num_prototypes": _AT_LEAST_2,
     "embedding_dim": _AT_LEAST_1,
     "top_k": _AT_LEAST_0,
+    "temperature_end": _POSITIVE,
+    "temperature_updates": _AT_LEAST_1,
+    "trunk_updates": _AT_LEAST_0,
+    "load_balance": _AT_LEAST_0,
     "num_centers": _AT_LEAST_1,
     "width": _POSITIVE,
     "num_points": _AT_LEAST_2,

@@ -1047,8 +1047,9 @@ def _finish(run: Run, stopped_early: bool) -> dict:
 
 
 def _best_summary(run: Run) -> dict | None:
-    """summary.json's ``best`` under ``eval.keep_best``: the evaluation ``best.pt`` holds, and its path."""
-    best = best_eval(run.eval_history) if run.cfg.eval.get("keep_best") else None
-    if best is None:
+    """summary.json's ``best`` under ``eval.keep_best``: the evaluation ``best.pt`` holds (read from
+    the file, so it is what a later ``load_run(best=True)`` restores), and its path."""
+    path = run.run_dir / CHECKPOINT_DIR / ckpt.BEST_FILE
+    if not run.cfg.eval.get("keep_best") or not path.is_file():
         return None
-    return {**best, "checkpoint": str(run.run_dir / CHECKPOINT_DIR / ckpt.BEST_FILE)}
+    return {**ckpt.load_checkpoint(path)["eval"], "checkpoint": str(path)}
