@@ -72,3 +72,14 @@ def test_bad_eval_env_kwargs_name_the_key():
     cfg = compose_config(["experiment=smoke", "+eval.env_kwargs.bogus=1"])
     with pytest.raises(ConfigError, match="eval.env_kwargs"):
         build_parts(cfg, env_seed=0)
+
+
+def test_success_rate_is_exact_so_a_stop_rule_of_0_95_fires_at_19_of_20():
+    import torch
+
+    from rltorch.training.evaluation import EvalResult
+
+    successes = torch.tensor([True] * 19 + [False])
+    result = EvalResult(torch.zeros(20), torch.full((20,), 50), wall_time_s=0.0, successes=successes)
+    assert result.success_rate == 0.95 and result.success_rate >= 0.95
+    assert float(successes.float().mean()) < 0.95  # the float32 mean the loop used before

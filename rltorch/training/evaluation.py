@@ -47,7 +47,9 @@ class EvalResult:
 
     @property
     def success_rate(self) -> float | None:
-        return None if self.successes is None else float(self.successes.float().mean())
+        """The share of successful episodes, exact (count / episodes: 19 / 20 is 0.95, where a
+        float32 mean gives 0.9499999881 and would miss a ``train.stop_success_rate`` of 0.95)."""
+        return None if self.successes is None else int(self.successes.sum()) / self.successes.numel()
 
     def as_dict(self) -> dict:
         out = {"return_mean": self.return_mean, "return_std": self.return_std, "episodes": self.episodes}
