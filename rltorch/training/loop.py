@@ -316,7 +316,8 @@ class Run:
             success = success.reshape(done.shape).cpu()
             if done.any():
                 self.logger.scalars(
-                    {"train/success_rate": int(success[done].sum()) / int(done.sum())}, self.counters.env_steps
+                    {"train/success_rate": int(success[done].sum()) / int(done.sum())},
+                    self.counters.env_steps,
                 )
         finished = []
         for t in range(reward.shape[-1]):
