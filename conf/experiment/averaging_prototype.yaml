@@ -9,7 +9,8 @@
 # load-balancing term 0.03 (N sum_i wbar_i^2 - 1) on the batch-mean weights wbar, for the first
 # 14,000 updates (about 15k env steps); then the trunk is frozen and the rest is averaging RL with
 # fixed normalised features (no more trunk drift; the head keeps its constant step). Bench, 3 seeds
-# x 50k steps: eval at 50k -193 / -138 / -145, judged on 100 unseen starts -186 / -145 / -230.
+# x 50k steps: eval at 50k -193 / -138 / -145, judged on 100 unseen starts -186 / -145 / -230
+# (the kept best policy, eval.keep_best=true: -137 / -138 / -177).
 # Why bounded: without it the trunk maps the rarely replayed hanging-down states outside the
 # centres' cloud, where one prototype takes w ~ 1 over the whole region (Q constant there, the greedy
 # torque constant, the pendulum never pumps) and the saturated softmax passes no gradient back to
