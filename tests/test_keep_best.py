@@ -72,6 +72,9 @@ def test_bad_eval_env_kwargs_name_the_key():
     cfg = compose_config(["experiment=smoke", "+eval.env_kwargs.bogus=1"])
     with pytest.raises(ConfigError, match="eval.env_kwargs"):
         build_parts(cfg, env_seed=0)
+    cfg = compose_config(["experiment=dc_motor_actor_critic", "eval.env_kwargs.start_spread=[1]"])
+    with pytest.raises(ConfigError, match=r"evaluation env \(env.kwargs \+ eval.env_kwargs\): start_spread"):
+        build_parts(cfg, env_seed=0)
 
 
 def test_success_rate_is_exact_so_a_stop_rule_of_0_95_fires_at_19_of_20():

@@ -187,6 +187,10 @@ def build_env(
         base = make_env(cfg_env.name, batch_size=num_envs, seed=seed, **kwargs)
     except TypeError as error:
         raise ConfigError(f"{source}={kwargs} do not fit env {cfg_env.name!r}: {error}") from None
+    except ConfigError as error:
+        if not kwargs_override:
+            raise
+        raise ConfigError(f"the evaluation env ({source}): {error}") from None
     env = TransformedEnv(base)
     if (
         any(spec.dtype == torch.float64 for spec in base.full_observation_spec.values(True, True))
