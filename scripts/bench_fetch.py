@@ -120,7 +120,7 @@ def push(seed: int, minutes: float, out: Path) -> None:
     summary = train(cfg, out)
     _, parts = load_run(out)
     judged = judge(rltorch_actor(parts), "FetchPush-v4", range(50_000, 50_100))
-    print(f"\nFetchPush-v4 seed {seed}, run directory {out}")
+    print(f"\nFetchPush-v4 seed {seed}, collector.backend={cfg.collector.backend}, run directory {out}")
     print(
         "| env steps | minutes (training) | eval success (20 fixed goals) | eval return |\n|---:|---:|---:|---:|"
     )
