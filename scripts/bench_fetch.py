@@ -17,7 +17,8 @@ HER baselines' schedule, 2 x 64 networks), ``ddpg_her_large`` the same with the 
 256, gamma 0.95, lr 1e-3, learning_starts 1000, [64, 64], one critic, VecNormalize observations;
 rl-zoo's TimeFeatureWrapper is left out, sb3-contrib is not installed). SB3 needs the ``bench``
 extra. ``--push`` trains ``experiment=fetch_push`` for ``--minutes`` (60) per seed and prints its success
-curve and the final policy's success on 100 unseen goals. ``--throughput`` prints env steps/s (raw gymnasium, the TorchRL env in one process and in
+curve and the final policy's success on 100 unseen goals; ``--judge RUN_DIR ... [--goals N] [--best]``
+judges trained Fetch runs on N unseen goals (reset seeds 50,000 on). ``--throughput`` prints env steps/s (raw gymnasium, the TorchRL env in one process and in
 worker processes, through the training collector) and updates/s at batch 256.
 """
 
@@ -135,6 +136,28 @@ def push(seed: int, minutes: float, out: Path) -> None:
         f"judged on 100 unseen goals: success {judged:.2f} (goal >= 0.9)",
         flush=True,
     )
+
+
+def judge_runs(run_dirs: list[Path], goals: int, best: bool) -> None:
+    """Trained runs' deterministic policies on ``goals`` unseen goals (reset seeds 50,000 on), each."""
+    import torch
+
+    from rltorch.envs.fetch import FETCH_TASKS
+    from rltorch.training import load_run
+
+    torch.set_num_threads(1)
+    print(
+        f"| run | policy | env | success on {goals} unseen goals (reset seeds 50,000-{50_000 + goals - 1:,}) |"
+    )
+    print("|---|---|---|---:|")
+    for run_dir in run_dirs:
+        cfg, parts = load_run(run_dir, best=best)
+        env_id = f"{FETCH_TASKS[cfg.env.name]}-v4"
+        rate = judge(rltorch_actor(parts), env_id, range(50_000, 50_000 + goals))
+        print(
+            f"| {run_dir} | {'best.pt' if best else 'newest checkpoint'} | {env_id} | {rate:.3f} |",
+            flush=True,
+        )
 
 
 def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
@@ -308,7 +331,7 @@ def throughput() -> None:
     )
     collector.shutdown()
 
-    from rltorch.training.loop import build_collector, build_parts
+    from rltorch.training.loop import build_collector, build_parts, shutdown_collector
 
     async_cfg = compose_config(["experiment=fetch_reach", "logger=quiet", "collector.backend=async"])
     parts = build_parts(async_cfg, env_seed=0)
@@ -322,7 +345,7 @@ def throughput() -> None:
     rows.append(
         ("collector.backend=async: 2 copies in 1 worker process", steps / (time.perf_counter() - began))
     )
-    collector.shutdown()
+    shutdown_collector(collector, 1)
     parts.env.close()
 
     def make():
@@ -338,9 +361,8 @@ def throughput() -> None:
         if index == 0:
             began = time.perf_counter()
     rows.append(("MultiSyncCollector, 2 worker processes x 1 copy", steps / (time.perf_counter() - began)))
-    multi.shutdown()
+    shutdown_collector(multi, 1)
 
-    torch.set_num_threads(1)  # the multi-process collectors' shutdown raised it
     for experiment, hidden, batch_size in (
         ("fetch_reach", "[64,64]", 256),
         ("fetch_reach", "[256,256,256]", 256),
@@ -410,6 +432,14 @@ def main() -> None:
     parser.add_argument(
         "--out", type=Path, default=ROOT / "runs" / "bench_fetch_push", help="--push: run directories"
     )
+    parser.add_argument(
+        "--judge",
+        type=Path,
+        nargs="+",
+        help="judge these Fetch run directories on --goals unseen goals instead",
+    )
+    parser.add_argument("--goals", type=int, default=100, help="--judge: number of unseen goals")
+    parser.add_argument("--best", action="store_true", help="--judge: the kept policy (best.pt)")
     parser.add_argument("--worker", choices=list(NAMES), help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--result", type=Path, help=argparse.SUPPRESS)
@@ -426,6 +456,9 @@ def main() -> None:
     print(f"command: python {' '.join(sys.argv)}")
     if args.throughput:
         throughput()
+        return
+    if args.judge:
+        judge_runs(args.judge, args.goals, args.best)
         return
     if args.push:
         for seed in args.seeds:

@@ -133,3 +133,53 @@ def test_ray_run_trains(local_ray, tmp_path):
     overrides += ["actor.hidden=[32]", "checkpoint.every=0"]
     summary = train(compose_config(overrides), tmp_path / "run")
     assert summary["env_steps"] == 400 and summary["updates"] > 0
+
+
+EXITS_AFTER_SHUTDOWN = """
+import sys
+from torchrl.collectors import MultiSyncCollector
+from rltorch.algorithms import build_algorithm
+from rltorch.training import compose_config
+from rltorch.training.builders import build_env, env_info
+from rltorch.training.loop import shutdown_collector
+
+CFG = compose_config(["experiment=smoke", "logger=quiet", "algo=actor_critic_replay"])
+
+
+def make():
+    return build_env(CFG.env, seed=0, discrete=False)
+
+
+if __name__ == "__main__":
+    algorithm = build_algorithm(CFG, env_info(CFG.env, make()))
+    collector = MultiSyncCollector([make, make], algorithm.acting_policy, frames_per_batch=64, total_frames=128)
+    for _ in collector:
+        pass
+    if sys.argv[1] == "shutdown_collector":
+        shutdown_collector(collector, 1)
+    else:
+        collector.shutdown()
+    print("exiting", flush=True)
+"""
+
+
+def test_a_process_ends_after_shutdown_collector(tmp_path):
+    """TorchRL's ``shutdown`` leaves the weight-sync schemes to ``__del__``, which at interpreter
+    exit blocks on a queue thread: the process never ends. ``shutdown_collector`` stops them."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = tmp_path / "collect.py"
+    script.write_text(EXITS_AFTER_SHUTDOWN)
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run(
+        [sys.executable, str(script), "shutdown_collector"],
+        cwd=root,
+        env={**os.environ, "PYTHONPATH": str(root)},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0 and "exiting" in done.stdout, done.stderr[-2000:]

@@ -163,6 +163,18 @@ def _ray_collector(cfg, parts: Parts, env_kwargs: dict, common: dict):
     )
 
 
+def shutdown_collector(collector, num_threads: int) -> None:
+    """Stops a TorchRL collector for good: its workers, then its weight-sync schemes, which
+    TorchRL's ``shutdown`` leaves to ``__del__`` (at interpreter exit that starts a queue thread
+    and the process never ends: ``MultiSyncCollector`` here), then ``num_threads`` torch threads
+    again (the multi-process collectors hand their workers' threads back to this process on
+    shutdown: 2 instead of 1 made a 13 ms update take 790 ms beside a busy core)."""
+    collector.shutdown()
+    for scheme in (getattr(collector, "_weight_sync_schemes", None) or {}).values():
+        scheme.shutdown()
+    torch.set_num_threads(num_threads)
+
+
 def collection_state(cfg, collector, env: TransformedEnv) -> dict | None:
     """What an exact resume needs besides the algorithm: the local collector's carrier (every
     copy's observation, physical state, step count and trajectory id between two batches; TorchRL's
@@ -934,10 +946,7 @@ def _loop(run: Run, state: dict | None = None) -> dict:
         run.final_collection = collection_state(cfg, collector, parts.env)  # for the final checkpoint
         run.collector = None
     finally:
-        collector.shutdown()
-        # TorchRL's multi-process collectors hand their workers' threads back to this process on
-        # shutdown (2 here instead of train.num_threads: 13 ms updates became 790 ms beside a busy core)
-        torch.set_num_threads(int(cfg.train.num_threads))
+        shutdown_collector(collector, int(cfg.train.num_threads))
 
     return _finish(run, stopped_early)
 
