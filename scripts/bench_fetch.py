@@ -102,16 +102,19 @@ def rltorch_actor(parts):
     return act
 
 
-def push(seed: int, minutes: float, out: Path) -> None:
-    """FetchPush-v4 for a wall-time budget: the success curve and the final policy on 100 unseen goals."""
+def push(seed: int, minutes: float, out: Path, task: str = "fetch_push") -> None:
+    """``experiment=fetch_push`` on ``task`` for a wall-time budget: the success curve and the final
+    policy on 100 unseen goals."""
     import torch
 
+    from rltorch.envs.fetch import FETCH_TASKS
     from rltorch.training import compose_config, load_run, train
 
     torch.set_num_threads(1)
     cfg = compose_config(
         [
             "experiment=fetch_push",
+            f"env={task}",
             f"seed={seed}",
             f"train.time_limit_s={minutes * 60}",
             f"train.stop_success_rate={THRESHOLD}",
@@ -120,8 +123,9 @@ def push(seed: int, minutes: float, out: Path) -> None:
     )
     summary = train(cfg, out)
     _, parts = load_run(out)
-    judged = judge(rltorch_actor(parts), "FetchPush-v4", range(50_000, 50_100))
-    print(f"\nFetchPush-v4 seed {seed}, collector.backend={cfg.collector.backend}, run directory {out}")
+    env_id = f"{FETCH_TASKS[task]}-v4"
+    judged = judge(rltorch_actor(parts), env_id, range(50_000, 50_100))
+    print(f"\n{env_id} seed {seed}, collector.backend={cfg.collector.backend}, run directory {out}")
     print(
         "| env steps | minutes (training) | eval success (20 fixed goals) | eval return |\n|---:|---:|---:|---:|"
     )
@@ -430,6 +434,12 @@ def main() -> None:
     parser.add_argument("--push", action="store_true", help="FetchPush-v4 for --minutes per seed instead")
     parser.add_argument("--minutes", type=float, default=60.0, help="--push: wall-time budget per seed")
     parser.add_argument(
+        "--task",
+        default="fetch_push",
+        choices=["fetch_push", "fetch_pick_and_place", "fetch_slide"],
+        help="--push: the Fetch task trained with experiment=fetch_push's settings",
+    )
+    parser.add_argument(
         "--out", type=Path, default=ROOT / "runs" / "bench_fetch_push", help="--push: run directories"
     )
     parser.add_argument(
@@ -462,7 +472,7 @@ def main() -> None:
         return
     if args.push:
         for seed in args.seeds:
-            push(seed, args.minutes, args.out / f"seed{seed}_{int(time.time())}")
+            push(seed, args.minutes, args.out / f"{args.task}_seed{seed}_{int(time.time())}", args.task)
         return
     print(
         f"eval every {EVAL_EVERY} env steps x {EVAL_EPISODES} deterministic episodes, stop at success >= {THRESHOLD}; "
