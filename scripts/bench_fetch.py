@@ -107,7 +107,7 @@ def push(seed: int, minutes: float, out: Path, task: str = "fetch_push") -> None
     policy on 100 unseen goals."""
     import torch
 
-    from rltorch.envs.fetch import FETCH_TASKS
+    from rltorch.envs.fetch import fetch_env_id
     from rltorch.training import compose_config, load_run, train
 
     torch.set_num_threads(1)
@@ -123,7 +123,7 @@ def push(seed: int, minutes: float, out: Path, task: str = "fetch_push") -> None
     )
     summary = train(cfg, out)
     _, parts = load_run(out)
-    env_id = f"{FETCH_TASKS[task]}-v4"
+    env_id = fetch_env_id(task)
     judged = judge(rltorch_actor(parts), env_id, range(50_000, 50_100))
     print(f"\n{env_id} seed {seed}, collector.backend={cfg.collector.backend}, run directory {out}")
     print(
@@ -146,7 +146,7 @@ def judge_runs(run_dirs: list[Path], goals: int, best: bool) -> None:
     """Trained runs' deterministic policies on ``goals`` unseen goals (reset seeds 50,000 on), each."""
     import torch
 
-    from rltorch.envs.fetch import FETCH_TASKS
+    from rltorch.envs.fetch import fetch_env_id
     from rltorch.training import load_run
 
     torch.set_num_threads(1)
@@ -156,7 +156,7 @@ def judge_runs(run_dirs: list[Path], goals: int, best: bool) -> None:
     print("|---|---|---|---:|")
     for run_dir in run_dirs:
         cfg, parts = load_run(run_dir, best=best)
-        env_id = f"{FETCH_TASKS[cfg.env.name]}-v4"
+        env_id = fetch_env_id(cfg.env.name)
         rate = judge(rltorch_actor(parts), env_id, range(50_000, 50_000 + goals))
         print(
             f"| {run_dir} | {'best.pt' if best else 'newest checkpoint'} | {env_id} | {rate:.3f} |",

@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.objectives import HardUpdate
+from transitions import transition_batch
 
 from rltorch.approximators import LinearQ, MLPFeatures, PrototypeFeatures
 from rltorch.errors import ConfigError
@@ -186,23 +187,6 @@ def test_prototype_weights_are_normalized_and_sparse_with_top_k():
     assert bool((weights >= 0).all()) and bool(((weights > 0).sum(-1) <= 4).all())
 
 
-def _batch(observation, action, reward, next_observation):
-    n = observation.shape[0]
-    return TensorDict(
-        {
-            "observation": observation,
-            "action": action,
-            "next": {
-                "observation": next_observation,
-                "reward": reward.reshape(n, 1),
-                "terminated": torch.zeros(n, 1, dtype=torch.bool),
-                "done": torch.zeros(n, 1, dtype=torch.bool),
-            },
-        },
-        batch_size=[n],
-    )
-
-
 def _prototype_loss(features, **kwargs):
     q = LinearQ(features, 2)
     return ApproxQLoss(
@@ -219,7 +203,9 @@ def test_temperature_anneals_geometrically_per_update_and_survives_a_reload():
         2, 4, hidden=(), temperature=1.0, temperature_end=0.01, temperature_updates=4
     )
     loss = _prototype_loss(features)
-    batch = _batch(torch.rand(8, 2), torch.zeros(8, dtype=torch.long), torch.ones(8), torch.rand(8, 2))
+    batch = transition_batch(
+        torch.rand(8, 2), torch.zeros(8, dtype=torch.long), torch.ones(8), torch.rand(8, 2)
+    )
     seen = []
     for _ in range(6):
         loss(batch)
@@ -242,7 +228,9 @@ def test_trunk_trains_for_trunk_updates_then_stays_fixed_while_the_head_learns()
     head = [p for name, p in loss.named_parameters() if name.endswith("theta") and "target" not in name]
     with torch.no_grad():
         head[0].uniform_(-1.0, 1.0)
-    batch = _batch(torch.rand(16, 2), torch.randint(2, (16,)), torch.rand(16) * 3, torch.rand(16, 2))
+    batch = transition_batch(
+        torch.rand(16, 2), torch.randint(2, (16,)), torch.rand(16) * 3, torch.rand(16, 2)
+    )
     trunk_moved, head_moved = [], []
     for _ in range(4):
         trunk_before, head_before = [p.detach().clone() for p in trunk], head[0].detach().clone()
@@ -262,7 +250,7 @@ def test_visit_count_step_size_moves_each_entry_c_over_c_plus_n_of_the_way():
     (theta,) = [p for name, p in loss.named_parameters() if name.endswith("theta") and "target" not in name]
     optimizer = torch.optim.SGD([theta], lr=0.5)
     observation = torch.tensor([[0.2, -0.4]]).expand(4, 2)
-    batch = _batch(observation, torch.ones(4, dtype=torch.long), torch.full((4,), 3.0), observation)
+    batch = transition_batch(observation, torch.ones(4, dtype=torch.long), torch.full((4,), 3.0), observation)
     weights = features(observation[:1])[0].detach()
     expected = torch.zeros(3)
     for step in range(3):
@@ -282,7 +270,7 @@ def test_load_balance_is_zero_at_uniform_use_and_evens_out_the_use_of_two_protot
         features.centers.copy_(torch.tensor([[-0.1, 0.0], [0.4, 0.0]]))
     loss = _prototype_loss(features, trunk="standard")
     observation = torch.rand(32, 2, generator=torch.Generator().manual_seed(0)) * 0.2 - 0.1
-    batch = _batch(observation, torch.zeros(32, dtype=torch.long), torch.zeros(32), observation)
+    batch = transition_batch(observation, torch.zeros(32, dtype=torch.long), torch.zeros(32), observation)
     optimizer = torch.optim.SGD([features.centers], lr=0.02)
     with torch.no_grad():
         before = float(features.balance_loss(features(observation)))

@@ -7,6 +7,7 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import check_env_specs
+from transitions import transition_batch
 
 from rltorch.approximators import (
     ActionGrid,
@@ -130,23 +131,6 @@ def test_softmax_trunk_gives_normalized_weights():
     torch.testing.assert_close(w.sum(-1), torch.ones(10))
 
 
-def make_batch(obs, action, reward, next_obs, terminated):
-    n = obs.shape[0]
-    return TensorDict(
-        {
-            "observation": obs,
-            "action": action,
-            "next": {
-                "observation": next_obs,
-                "reward": reward.unsqueeze(-1),
-                "terminated": terminated.unsqueeze(-1),
-                "done": terminated.unsqueeze(-1),
-            },
-        },
-        batch_size=[n],
-    )
-
-
 @pytest.mark.parametrize("update", ["standard", "averaging"])
 def test_one_sgd_step_on_the_loss_is_the_decks_update(update):
     features = Normalized(RBFGrid([0.0], [1.0], 5))
@@ -160,7 +144,7 @@ def test_one_sgd_step_on_the_loss_is_the_decks_update(update):
         reduction="sum",
     )
     x, x_next = torch.tensor([[0.3]]), torch.tensor([[0.7]])
-    batch = make_batch(x, torch.tensor([1]), torch.tensor([0.5]), x_next, torch.tensor([False]))
+    batch = transition_batch(x, torch.tensor([1]), torch.tensor([0.5]), x_next, torch.tensor([False]))
     alpha = 0.1
     optimizer = torch.optim.SGD(loss.parameters(), lr=alpha)
     loss(batch)["loss_q"].backward()
@@ -307,7 +291,7 @@ def test_per_parameter_reduction_steps_each_head_entry_toward_its_weighted_batch
     x = torch.rand(32, 1)
     action = torch.randint(2, (32,))
     reward = torch.randn(32)
-    batch = make_batch(x, action, reward, x, torch.ones(32, dtype=torch.bool))
+    batch = transition_batch(x, action, reward, x, torch.ones(32, dtype=torch.bool))
     alpha = 0.3
     optimizer = torch.optim.SGD(loss.parameters(), lr=alpha)
     loss(batch)["loss_q"].backward()
