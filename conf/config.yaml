@@ -1,6 +1,6 @@
 # rltorch training app. `python scripts/train.py` is the main job: approximate Q-learning with
 # experience replay and an MLP on the batched torch pendulum (swing-up), about a minute on 2 CPU cores.
-# Keys are declared and documented in rltorch/training/config.py.
+# Keys are declared and documented in rltorch/algorithms/schemas.py (algo) and rltorch/training/config.py.
 defaults:
   - base_config
   - env: pendulum

@@ -102,7 +102,7 @@ def time_updates(overrides: list[str], repeats: int = 400) -> float:
     from tensordict import TensorDict
 
     from rltorch.training import compose_config
-    from rltorch.training.loop import build_parts
+    from rltorch.training.parts import build_parts
 
     torch.manual_seed(0)
     algorithm = build_parts(compose_config([*overrides, "train.num_threads=1"]), env_seed=0).algorithm

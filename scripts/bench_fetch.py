@@ -335,7 +335,8 @@ def throughput() -> None:
     )
     collector.shutdown()
 
-    from rltorch.training.loop import build_collector, build_parts, shutdown_collector
+    from rltorch.training.collectors import build_collector, shutdown_collector
+    from rltorch.training.parts import build_parts
 
     async_cfg = compose_config(["experiment=fetch_reach", "logger=quiet", "collector.backend=async"])
     parts = build_parts(async_cfg, env_seed=0)

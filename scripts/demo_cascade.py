@@ -46,7 +46,9 @@ from rltorch.plots import state_grid  # noqa: E402
 from rltorch.training import checkpoint as ckpt  # noqa: E402
 from rltorch.training import compose_config, load_run_config, surface_figure, train  # noqa: E402
 from rltorch.training.builders import build_env  # noqa: E402
-from rltorch.training.loop import CHECKPOINT_DIR, build_parts, restore  # noqa: E402
+from rltorch.training.parts import build_parts  # noqa: E402
+from rltorch.training.rundir import CHECKPOINT_DIR  # noqa: E402
+from rltorch.training.state import restore  # noqa: E402
 
 SNAPSHOTS = 5  # checkpoints shown in the trajectory while learning (the untrained one included)
 

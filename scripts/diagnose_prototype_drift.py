@@ -48,7 +48,8 @@ def main() -> None:
     import rltorch.algorithms.approx_q as approx_q
     from rltorch.training import checkpoint as ckpt
     from rltorch.training import compose_config, train
-    from rltorch.training.loop import build_parts, restore
+    from rltorch.training.parts import build_parts
+    from rltorch.training.state import restore
 
     if args.head_count:
         build_loss = approx_q.build_loss

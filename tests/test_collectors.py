@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from rltorch.training import compose_config, train
-from rltorch.training.loop import build_collector, build_parts
+from rltorch.training.collectors import build_collector
+from rltorch.training.parts import build_parts
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::UserWarning")
 
@@ -141,7 +142,7 @@ from torchrl.collectors import MultiSyncCollector
 from rltorch.algorithms import build_algorithm
 from rltorch.training import compose_config
 from rltorch.training.builders import build_env, env_info
-from rltorch.training.loop import shutdown_collector
+from rltorch.training.collectors import shutdown_collector
 
 CFG = compose_config(["experiment=smoke", "logger=quiet", "algo=actor_critic_replay"])
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from rltorch.training import compose_config, train
 from rltorch.training.evaluation import evaluate
-from rltorch.training.loop import build_parts
+from rltorch.training.parts import build_parts
 
 PRESET = ["experiment=dc_motor_actor_critic", "logger=quiet", "train.num_threads=1"]
 # Measured (seeds 0 / 1 / 2, 1M env steps, 10-11 s each on one thread; the preset's evaluation starts

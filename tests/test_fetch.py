@@ -16,7 +16,7 @@ from rltorch.envs import FETCH_TASKS, FetchEnv, goal_reward, make_env
 from rltorch.errors import ConfigError
 from rltorch.training import compose_config, train
 from rltorch.training.builders import build_env, env_info
-from rltorch.training.loop import restore
+from rltorch.training.state import restore
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::UserWarning")
 
@@ -200,7 +200,7 @@ def test_checkpoint_restores_normaliser_and_her_buffer(tmp_path):
     summary = train(cfg, tmp_path / "run")
     assert summary["env_steps"] == 300
     from rltorch.training import checkpoint as ckpt
-    from rltorch.training.loop import build_parts
+    from rltorch.training.parts import build_parts
 
     path = ckpt.latest_checkpoint(tmp_path / "run" / "checkpoints")
     state = ckpt.load_checkpoint(path)
@@ -275,7 +275,7 @@ def test_short_fetch_reach_run_beats_random(tmp_path):
     cfg = compose_config([*REACH, *SMALL, "train.total_steps=2000", "eval.every=0", "checkpoint.every=0"])
     train(cfg, tmp_path / "run")
     from rltorch.training.evaluation import evaluate
-    from rltorch.training.loop import load_run
+    from rltorch.training.state import load_run
 
     cfg, parts = load_run(tmp_path / "run")
     judge = build_env(cfg.env, num_envs=20, seed=0, discrete=False)
@@ -330,7 +330,8 @@ def test_bad_inputs_name_the_key():
     for message, overrides in cases.items():
         cfg = compose_config(["logger=quiet", *overrides])
         with pytest.raises(ConfigError, match=message):
-            from rltorch.training.loop import build_parts, check_config
+            from rltorch.training.app import check_config
+            from rltorch.training.parts import build_parts
 
             check_config(cfg)
             build_parts(cfg, env_seed=0)

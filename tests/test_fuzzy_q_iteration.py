@@ -235,11 +235,11 @@ def evaluate_zero_torque(cfg) -> float:
 
 
 def test_a_killed_planner_run_resumes_to_the_same_fixed_point(tmp_path, monkeypatch):
-    from rltorch.training import compose_config, loop, train
+    from rltorch.training import compose_config, train, trainer
 
     cfg = compose_config([*PLANNER, "checkpoint.every=50", "eval.every=0"])
     reference = train(cfg, tmp_path / "reference")
-    original = loop.Run.save
+    original = trainer.Trainer.save
 
     def save_then_die(self):
         path = original(self)
@@ -247,10 +247,10 @@ def test_a_killed_planner_run_resumes_to_the_same_fixed_point(tmp_path, monkeypa
             raise KeyboardInterrupt
         return path
 
-    monkeypatch.setattr(loop.Run, "save", save_then_die)
+    monkeypatch.setattr(trainer.Trainer, "save", save_then_die)
     with pytest.raises(KeyboardInterrupt):
         train(cfg, tmp_path / "killed")
-    monkeypatch.setattr(loop.Run, "save", original)
+    monkeypatch.setattr(trainer.Trainer, "save", original)
     summary = train(cfg, tmp_path / "killed", resume=True)
     assert summary["updates"] == reference["updates"] and summary["segments"] == 2
     assert summary["eval"] == reference["eval"]

@@ -8,7 +8,8 @@ import pytest
 from rltorch.errors import ConfigError
 from rltorch.training import compose_config, load_run, train
 from rltorch.training.evaluation import evaluate
-from rltorch.training.loop import best_eval, build_parts, eval_score
+from rltorch.training.parts import build_parts
+from rltorch.training.state import best_eval, eval_score
 
 SMOKE = ["experiment=smoke", "logger=quiet", "train.num_threads=1", "seed=1", "eval.every=256"]
 

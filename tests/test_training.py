@@ -480,7 +480,7 @@ def test_a_run_killed_at_any_moment_resumes_to_the_values_of_an_uninterrupted_on
     """Every scalar's (step, value) list, the evaluations and the final parameters of a run killed
     (and resumed) at each of KILL_MOMENTS equal those of the same seed's uninterrupted run: the
     copies, their partial episodes and the loss window come back from the checkpoint."""
-    from rltorch.training import loop
+    from rltorch.training import trainer
 
     cfg = compose_config(
         ["experiment=smoke", "logger.progress=false", "eval.every=256", "logger.scalars_every=128"]
@@ -496,7 +496,7 @@ def test_a_run_killed_at_any_moment_resumes_to_the_values_of_an_uninterrupted_on
     expected = _scalar_values(tmp_path / "reference")
     assert any(values for tag, values in expected.items() if tag.startswith("train/episode"))
     for moment, kill_step in KILL_MOMENTS:
-        method = getattr(loop.Run, moment)
+        method = getattr(trainer.Trainer, moment)
 
         def die_at(self, *args, method=method, kill_step=kill_step):
             out = method(self, *args)
@@ -505,10 +505,10 @@ def test_a_run_killed_at_any_moment_resumes_to_the_values_of_an_uninterrupted_on
             return out
 
         killed = tmp_path / f"killed_{moment}_{kill_step}"
-        monkeypatch.setattr(loop.Run, moment, die_at)
+        monkeypatch.setattr(trainer.Trainer, moment, die_at)
         with pytest.raises(KeyboardInterrupt):
             train(cfg, killed)
-        monkeypatch.setattr(loop.Run, moment, method)
+        monkeypatch.setattr(trainer.Trainer, moment, method)
         stale = killed / "checkpoints" / ".step_0000000768.pt.tmp-999999999"  # a kill mid-write leaves it
         stale.parent.mkdir(exist_ok=True)
         stale.write_bytes(b"half a checkpoint")
@@ -633,30 +633,45 @@ def test_bad_input_is_one_config_error_naming_the_key_and_leaves_no_run_director
 
 
 def test_every_numeric_key_of_every_schema_has_a_value_rule():
+    """Every int / float key of every schema (nested ones included) declares its range on its field,
+    every str key its choices or free text; a key added without one fails here."""
+    from rltorch.settings import field_rule, numeric_fields, text_fields
     from rltorch.training import config
 
-    schemas = [
-        config.EnvConfig,
-        config.ExplorationConfig,
-        config.SigmaConfig,
-        config.LoggerConfig,
-        config.CheckpointConfig,
-        config.EvalConfig,
-        config.TrainConfig,
-        config.HERConfig,
-        config.CollectorConfig,
-        config.Config,
-        *config.ALGORITHM_SCHEMAS.values(),
-        *config.APPROXIMATOR_SCHEMAS.values(),
-    ]
+    schemas = config.schema_tree()
+    names = {schema.__name__ for schema in schemas}
+    assert {"SigmaConfig", "HERConfig", "ExplorationConfig", "CollectorConfig", "ApproxQConfig"} <= names
     missing = sorted(
-        {name for schema in schemas for name in config.numeric_fields(schema)} - set(config.VALUE_RULES)
+        f"{schema.__name__}.{name}"
+        for schema in schemas
+        for name in numeric_fields(schema)
+        if (rule := field_rule(schema, name)) is None or rule.range is None
     )
-    assert not missing, f"add a rule to VALUE_RULES for {missing}"
-    text = {name for schema in schemas for name in config.text_fields(schema)}
-    unruled = sorted(text - set(config.CHOICE_RULES) - set(config.FREE_TEXT))
-    assert not unruled, f"add the allowed values of {unruled} to CHOICE_RULES (rltorch.choices)"
+    assert not missing, f"declare a range with rltorch.settings.setting() for {missing}"
+    unruled = sorted(
+        f"{schema.__name__}.{name}"
+        for schema in schemas
+        for name in text_fields(schema)
+        if (rule := field_rule(schema, name)) is None or (rule.choices is None and not rule.free_text)
+    )
+    assert not unruled, f"declare the choices (rltorch.choices) or free_text of {unruled}"
+    text = {name for schema in schemas for name in text_fields(schema)}
     assert {"loss", "actor_rule", "strategy", "schedule", "optimizer"} <= text
+
+
+def test_the_checkpoint_fingerprint_is_the_schema_state_keys():
+    """The keys that shape saved state are marked on their fields; the fingerprint records exactly
+    those of the run's algorithm (plus every env / approximator / actor key)."""
+    from rltorch.algorithms.schemas import ALGORITHMS
+    from rltorch.settings import state_keys
+    from rltorch.training.state import fingerprint
+
+    assert "her.enabled" in state_keys(ALGORITHMS["approx_q"].schema)
+    assert "lr" not in state_keys(ALGORITHMS["approx_q"].schema)
+    assert state_keys(ALGORITHMS["fuzzy_q_iteration"].schema) == ["reward_scale", "substeps", "dtype"]
+    cfg = compose_config(["algo=actor_critic_replay", "actor=mlp"])
+    keys = {key.removeprefix("algo.") for key in fingerprint(cfg) if key.startswith("algo.")}
+    assert keys == {"name", *state_keys(ALGORITHMS["actor_critic_replay"].schema)}
 
 
 @pytest.mark.parametrize(

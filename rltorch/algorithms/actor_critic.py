@@ -43,7 +43,6 @@ class ActorCritic(Algorithm):
     discrete_actions = False
     uses_actor = True
     surface_labels = ("critic V(x)", "actor h(x)")
-    state_keys = ("actor_rule", "update", "estimator", "optimizer", "actor_squash", "actor_odd", "input_norm")
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
@@ -110,6 +109,9 @@ class ActorCritic(Algorithm):
 
     def optimizers(self) -> dict:
         return {"actor": self.actor_optimizer, "critic": self.critic_optimizer}
+
+    def progress(self) -> dict[str, str]:
+        return {"sigma": f"{self.exploration.sigma:.2f}"}
 
     def scalars(self) -> dict[str, float]:
         return {"charts/sigma": self.exploration.sigma, **super().scalars()}

@@ -38,17 +38,12 @@ class ReplayActorCritic(Algorithm):
     discrete_actions = False
     uses_actor = True
     surface_labels = ("critic Q(x, h(x))", "actor h(x)")
-    state_keys = ("loss", "buffer_size", "actor_squash", "actor_odd", "input_norm", "her.enabled")
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
         algo = cfg.algo
         check_choice(algo.loss, "algo.loss", LOSSES)
         self.tau = float(algo.tau)
-        if not 0.0 < self.tau <= 1.0:
-            raise ConfigError(f"algo.tau must be in (0, 1], got {algo.tau}")
-        if int(algo.policy_delay) < 1:
-            raise ConfigError(f"algo.policy_delay must be >= 1, got {algo.policy_delay}")
         low, high = algo.get("target_low"), algo.get("target_high")
         if low is not None and high is not None and float(low) >= float(high):
             raise ConfigError(f"algo.target_low ({low}) must be < algo.target_high ({high})")
@@ -114,6 +109,9 @@ class ReplayActorCritic(Algorithm):
 
     def optimizers(self) -> dict:
         return {"actor": self.actor_optimizer, "critic": self.critic_optimizer}
+
+    def progress(self) -> dict[str, str]:
+        return {"sigma": f"{self.exploration.sigma:.2f}"}
 
     def scalars(self) -> dict[str, float]:
         return {"charts/sigma": self.exploration.sigma, **super().scalars()}

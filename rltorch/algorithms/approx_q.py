@@ -63,10 +63,7 @@ def build_target_updater(cfg_algo, loss: ApproxQLoss) -> HardUpdate | ForeachSof
         # equals the interval: every interval + 1 steps (measured), hence period - 1
         return HardUpdate(loss, value_network_update_interval=int(cfg_algo.target_period) - 1)
     if cfg_algo.target_update == "soft":
-        tau = float(cfg_algo.tau)
-        if not 0.0 < tau <= 1.0:
-            raise ConfigError(f"algo.tau must be in (0, 1], got {cfg_algo.tau}")
-        return ForeachSoftUpdate(loss, tau=tau)
+        return ForeachSoftUpdate(loss, tau=float(cfg_algo.tau))
     return None
 
 
@@ -105,19 +102,6 @@ class ApproxQ(Algorithm):
     """Epsilon-greedy acting in Q(x, .; theta), replayed minibatch updates of :class:`ApproxQLoss`."""
 
     discrete_actions = True
-    state_keys = (
-        "update",
-        "target",
-        "trunk",
-        "optimizer",
-        "head_optimizer",
-        "buffer_size",
-        "target_update",
-        "double_q",
-        "reduction",
-        "input_norm",
-        "her.enabled",
-    )
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
@@ -173,6 +157,9 @@ class ApproxQ(Algorithm):
     def load_extra_state(self, state: dict) -> None:
         if isinstance(self.target_updater, HardUpdate):
             self.target_updater.counter = int(state["target_updater_counter"])
+
+    def progress(self) -> dict[str, str]:
+        return {"epsilon": f"{self.exploration.epsilon:.2f}"}
 
     def scalars(self) -> dict[str, float]:
         return {"charts/epsilon": self.exploration.epsilon, **super().scalars()}

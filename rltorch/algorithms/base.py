@@ -26,7 +26,9 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torch import nn
 
+from rltorch.algorithms.schemas import ALGORITHMS
 from rltorch.errors import ConfigError, check_discount, check_positive
+from rltorch.settings import validate
 from rltorch.training.builders import EnvInfo, build_network_input
 
 
@@ -48,20 +50,22 @@ class Algorithm(nn.Module):
 
     discrete_actions: ClassVar[bool] = True  # the env's action is an index (continuous envs get a grid)
     uses_actor: ClassVar[bool] = False  # reads the ``actor`` config group
-    planner: ClassVar[bool] = False  # plans with the env's model (``update`` is a sweep): no env steps
+    collects: ClassVar[bool] = True  # learns from env steps (a planner sweeps the env's model instead)
+    step_unit: ClassVar[str] = (
+        "env_steps"  # the x-axis of logs, evaluations and checkpoints: env_steps | updates
+    )
+    step_name: ClassVar[str] = "step"  # what one unit is called in titles ("sweep" for a planner)
     surface_labels: ClassVar[tuple[str, str]] = ("max_u Q(x, u)", "greedy u")  # value_and_action's panels
-    state_keys: ClassVar[
-        tuple[str, ...]
-    ] = ()  # algo keys that shape the saved state (checkpoint fingerprint)
 
     acting_policy: nn.Module
     eval_policy: nn.Module
-    exploration: nn.Module  # EpsilonGreedy or GaussianExploration: step(frames), a schedule in a buffer
+    exploration: nn.Module | None  # EpsilonGreedy or GaussianExploration (step(frames)); None: no schedule
     replay_buffer = None
 
     def __init__(self, cfg, info: EnvInfo):
         super().__init__()
         algo = cfg.algo
+        validate(ALGORITHMS[algo.name].schema, algo, "algo.")
         if self.uses_actor and cfg.get("actor") is None:
             raise ConfigError(
                 f"algo={algo.name!r} needs an actor approximator: add actor=<mlp|rbf|fuzzy|cmac>"
@@ -69,13 +73,14 @@ class Algorithm(nn.Module):
         if not self.uses_actor and cfg.get("actor") is not None:
             raise ConfigError(f"algo={algo.name!r} has no actor; drop actor={cfg.actor.name}")
         self.info = info
+        self.exploration = None  # set by learners that explore with a schedule
         # goal-conditioned envs and algo.input_norm: networks read z = norm([x, g]) ("network_input")
         self.network_input, self.network_info = build_network_input(algo, info)
         self.gamma = check_discount(algo.gamma, "algo.gamma")
         self.reward_scale = float(algo.reward_scale)
         self.frames_per_batch = int(algo.get("frames_per_batch", 0))
         self.learning_starts = int(algo.get("learning_starts", 0))
-        self.updates_per_step = algo.get("updates_per_step")
+        self.updates_per_step = float(algo.get("updates_per_step") or 0.0)
         self.grad_clip = algo.get("grad_clip")
         if self.grad_clip is not None:
             check_positive(self.grad_clip, "algo.grad_clip")
@@ -123,9 +128,9 @@ class Algorithm(nn.Module):
         """Updates after a batch of ``frames`` env steps, and the carried fractional credit.
 
         Replay learners: ``updates_per_step * frames`` once ``learning_starts`` steps are done and
-        the buffer holds a minibatch; online learners (no ``updates_per_step``): one per batch.
+        the buffer holds a minibatch; online learners (no replay buffer): one per batch.
         """
-        if self.updates_per_step is None:
+        if self.replay_buffer is None:
             return int(env_steps >= self.learning_starts), credit
         if env_steps < self.learning_starts or len(self.replay_buffer) < self.replay_buffer.batch_size:
             return 0, credit
@@ -134,11 +139,30 @@ class Algorithm(nn.Module):
         return count, credit - count
 
     def observe(self, frames: int) -> None:
-        """Advance the exploration schedule by ``frames`` env steps."""
-        self.exploration.step(frames)
+        """Advance the exploration schedule (if any) by ``frames`` env steps."""
+        if self.exploration is not None:
+            self.exploration.step(frames)
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         raise NotImplementedError
+
+    # -- the run's length and what it shows -----------------------------------------------------
+    def budget(self, cfg) -> int:
+        """How many ``step_unit`` the run lasts: ``train.total_steps`` env steps."""
+        return int(cfg.train.total_steps)
+
+    @property
+    def finished(self) -> bool:
+        """True once the algorithm is done before its budget (a planner that converged)."""
+        return False
+
+    def finish_note(self, step: int, budget: int) -> str | None:
+        """A line for the log when the run ends (why it ended), or None."""
+        return None
+
+    def progress(self) -> dict[str, str]:
+        """What the progress bar shows beside the step count (the exploration rate, ...)."""
+        return {}
 
     # -- checkpoints ----------------------------------------------------------------------------
     def optimizers(self) -> dict:

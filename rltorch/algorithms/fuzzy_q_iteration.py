@@ -29,9 +29,10 @@ from rltorch.training.builders import build_q_network
 class FuzzyQIteration(Algorithm):
     """Sweeps of the fuzzy backup into the head theta of a fuzzy Q network; greedy in Q."""
 
-    planner = True
+    collects = False
+    step_unit = "updates"
+    step_name = "sweep"
     discrete_actions = True
-    state_keys = ("substeps", "dtype", "reward_scale")
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
@@ -68,6 +69,19 @@ class FuzzyQIteration(Algorithm):
     @property
     def converged(self) -> bool:
         return bool(self.change <= self.tol)
+
+    finished = converged
+
+    def budget(self, cfg) -> int:
+        return int(cfg.algo.max_sweeps)
+
+    def finish_note(self, step: int, budget: int) -> str:
+        if self.converged:
+            return f"converged after {step} sweeps (change {float(self.change):.2e} <= algo.tol)"
+        return f"stopped at algo.max_sweeps={budget} (change {float(self.change):.2e})"
+
+    def progress(self) -> dict[str, str]:
+        return {"change": f"{float(self.change):.1e}"}
 
     def observe(self, frames: int) -> None:
         pass

@@ -1,10 +1,12 @@
-"""The training app: typed configs, builders, the loop, evaluation, checkpoints, logging.
+"""The training app, in small rooms: ``app`` (train), ``trainer`` (the loop), ``hooks`` (periodic
+work), ``collectors``, ``metrics``, ``media``, ``state`` (fingerprint, restore, load_run), ``rundir``
+(lock, atomic writes), ``config`` (typed configs), ``builders``, ``evaluation``, ``logging``.
 
 ``train(cfg, run_dir)`` runs one experiment and returns its summary; ``compose_config`` builds a
 config from ``conf/`` with Hydra's compose API (for notebooks, tests and benchmarks).
 
 Importing this package imports no torch: ``train``, ``load_run``, ``load_run_config`` and
-``surface_figure`` load the loop (and torch, TorchRL) on first use, so ``scripts/train.py --help``
+``surface_figure`` load their modules (and torch, TorchRL) on first use, so ``scripts/train.py --help``
 and composition errors answer at once.
 """
 
@@ -18,14 +20,19 @@ from omegaconf import OmegaConf
 from rltorch.training.config import Config, register_configs
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "conf"
-_LOOP_NAMES = ("load_run", "load_run_config", "surface_figure", "train")
+_LAZY = {  # name -> the module that defines it (imports torch and TorchRL on first use)
+    "train": "rltorch.training.app",
+    "load_run": "rltorch.training.state",
+    "load_run_config": "rltorch.training.state",
+    "surface_figure": "rltorch.training.media",
+}
 
 
 def __getattr__(name: str):
-    if name in _LOOP_NAMES:
-        from rltorch.training import loop
+    if name in _LAZY:
+        import importlib
 
-        return getattr(loop, name)
+        return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'rltorch.training' has no attribute {name!r}")
 
 

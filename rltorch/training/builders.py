@@ -99,6 +99,10 @@ class EnvInfo:
     model: Callable | None = (
         None  # dynamics(state, action) -> (next_state, reward): never-terminating torch plants (planners)
     )
+    dt: float | None = None  # seconds per env step (the time axis of trajectory plots)
+    physical_state_names: tuple[str, ...] | None = None  # the env's own state, where it holds more than the observation
+    can_snapshot: bool = False  # snapshot() / load_snapshot(): exact resume of the copies between batches
+    can_render: bool = False  # render_frames(): [N, H, W, 3] uint8 frames of every copy (videos)
 
     @property
     def action_dim(self) -> int:
@@ -247,6 +251,7 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
     goal_dim = 0
     if "desired_goal" in observation_keys and "achieved_goal" in observation_keys:
         goal_dim = int(env.full_observation_spec_unbatched["desired_goal"].shape[-1])
+    names = getattr(base, "state_names", None) or getattr(getattr(base, "plant", None), "state_names", None)
     max_steps = cfg_env.max_steps or getattr(base, "max_steps", None)
     if max_steps is None and cfg_env.name == "gym_pendulum":
         max_steps = 200
@@ -269,6 +274,10 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
         model=base.dynamics
         if state is not None and hasattr(base, "dynamics") and not hasattr(base, "is_terminal")
         else None,
+        dt=float(base.dt) if getattr(base, "dt", None) else None,
+        physical_state_names=tuple(names) if names else None,
+        can_snapshot=hasattr(base, "snapshot"),
+        can_render=hasattr(base, "render_frames"),
     )
 
 

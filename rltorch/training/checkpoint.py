@@ -8,7 +8,6 @@ unpickles arbitrary objects. A truncated or foreign file raises :class:`ConfigEr
 
 from __future__ import annotations
 
-import os
 import pickle
 import re
 from pathlib import Path
@@ -16,9 +15,10 @@ from pathlib import Path
 import torch
 
 from rltorch.errors import ConfigError
+from rltorch.training.rundir import atomic_write
 
 FORMAT = "rltorch.training.checkpoint"
-VERSION = 3  # 2: the algorithm's state under "algorithm", the config fingerprint; 3: replay actor-critic targets as modules
+VERSION = 4  # 2: the algorithm's state under "algorithm", the config fingerprint; 3: replay actor-critic targets as modules; 4: the fingerprint from the schemas' state keys
 REQUIRED = ("counters", "fingerprint", "algorithm", "rng")
 _NAME = re.compile(r"^step_(\d+)\.pt$")
 BEST_FILE = "best.pt"  # eval.keep_best: the best-evaluated policy (modules only), beside the step checkpoints
@@ -44,24 +44,8 @@ def latest_checkpoint(directory: Path) -> Path | None:
 
 def save_checkpoint(path: Path, state: dict) -> Path:
     """Writes ``state`` (plus format tags) atomically to ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as file:
-            torch.save({"format": FORMAT, "version": VERSION, **state}, file)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    directory_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(directory_fd)
-    finally:
-        os.close(directory_fd)
-    return path
+    payload = {"format": FORMAT, "version": VERSION, **state}
+    return atomic_write(Path(path), lambda file: torch.save(payload, file))
 
 
 def load_checkpoint(path: Path) -> dict:

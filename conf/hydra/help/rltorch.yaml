@@ -23,7 +23,7 @@ footer: |
     python scripts/train.py -m seed=0,1,2                     # parallel seeds (joblib launcher)
     python scripts/train.py -m hydra/launcher=slurm seed=0,1,2   # SLURM via submitit
     python scripts/train.py --cfg job                         # print the composed config
-  Keys are documented in rltorch/training/config.py.
+  Keys are documented in rltorch/algorithms/schemas.py (algo) and rltorch/training/config.py.
   Powered by Hydra (https://hydra.cc); use --hydra-help for Hydra's own options.
 
 template: |

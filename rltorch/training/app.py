@@ -1,0 +1,151 @@
+"""``train(cfg, run_dir) -> summary``: check the config, prepare the run directory, build the
+parts, run the :class:`~rltorch.training.trainer.Trainer`, write the summary.
+
+Callable from notebooks and benchmarks: compose the Hydra config with ``compose_config(overrides)``
+and call ``train(cfg, "runs/x")``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf, open_dict
+
+from rltorch.errors import ConfigError
+from rltorch.training import checkpoint as ckpt
+from rltorch.training.config import validate_values
+from rltorch.training.logging import RunLogger, config_markdown
+from rltorch.training.metrics import Counters
+from rltorch.training.parts import build_parts
+from rltorch.training.rundir import (
+    CHECKPOINT_DIR,
+    CONFIG_FILE,
+    SUMMARY_FILE,
+    lock_run_directory,
+    remove_stale_temp_files,
+    write_json_atomic,
+    write_text_atomic,
+)
+from rltorch.training.state import restore
+from rltorch.training.trainer import Trainer
+
+log = logging.getLogger("rltorch.train")
+
+
+def check_config(cfg) -> None:
+    """Every numeric key and choice against the rule on its field (:func:`validate_values`), then
+    what spans several keys or needs torch; each failure is one ConfigError naming the key."""
+    validate_values(cfg)
+    algo = cfg.algo
+    if algo.get("frames_per_batch") is not None and int(algo.frames_per_batch) % int(cfg.env.num_envs):
+        raise ConfigError(
+            f"algo.frames_per_batch ({algo.frames_per_batch}) must be a positive multiple of env.num_envs "
+            f"({cfg.env.num_envs})"
+        )
+    for group in ("approximator", "actor"):
+        node = cfg.get(group)
+        if node is not None and node.init == "uniform" and float(node.init_low) > float(node.init_high):
+            raise ConfigError(
+                f"{group}.init_low ({node.init_low}) must be <= {group}.init_high ({node.init_high})"
+            )
+    collector = cfg.get("collector")
+    if collector is not None and collector.backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError as error:
+            raise ConfigError(
+                f"collector.backend=ray needs ray (pip install -c constraints.txt -e .[ray]): {error}"
+            ) from None
+        workers = int(collector.num_workers)
+        if int(cfg.env.num_envs) % workers or int(algo.frames_per_batch) % workers:
+            raise ConfigError(
+                f"collector.num_workers ({workers}) must divide env.num_envs ({cfg.env.num_envs}) and "
+                f"algo.frames_per_batch ({algo.frames_per_batch})"
+            )
+    try:
+        device = torch.device(str(cfg.train.device))
+    except RuntimeError:
+        raise ConfigError(
+            f"train.device={cfg.train.device!r} is not a torch device (cpu, cuda, cuda:0, mps)"
+        ) from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"train.device={cfg.train.device!r}: this torch build has no CUDA device; use cpu")
+    if device.type not in ("cpu", "cuda"):
+        raise ConfigError(f"train.device={cfg.train.device!r} is not supported; use cpu or cuda")
+
+
+def _as_config(cfg) -> DictConfig:
+    return cfg if isinstance(cfg, DictConfig) else OmegaConf.structured(cfg)
+
+
+def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
+    """Runs (or, with ``resume``, continues) one training run in ``run_dir``; returns the summary.
+
+    ``run_dir`` receives ``config.yaml``, ``tensorboard/``, ``checkpoints/`` and ``summary.json``.
+    A fresh run refuses a directory that already holds one. Divergence (a non-finite loss or
+    parameter) ends the run cleanly with ``diverged: true``.
+    """
+    cfg = _as_config(cfg)
+    run_dir = Path(run_dir).absolute()
+    summary_path = run_dir / SUMMARY_FILE
+    check_config(cfg)
+    if resume and not (run_dir / CONFIG_FILE).is_file():
+        raise ConfigError(
+            f"resume: {run_dir} holds no rltorch run (no {CONFIG_FILE}); start a new run instead"
+        )
+    torch.set_num_threads(int(cfg.train.num_threads))
+
+    remove_stale_temp_files(run_dir)
+    latest = ckpt.latest_checkpoint(run_dir / CHECKPOINT_DIR)
+    state = None
+    if resume:
+        if summary_path.is_file():
+            log.info("run in %s already finished; nothing to resume", run_dir)
+            return json.loads(summary_path.read_text())
+        if latest is not None:
+            state = ckpt.load_checkpoint(latest)
+    elif latest is not None or summary_path.is_file():
+        raise ConfigError(f"{run_dir} already holds a run; continue it with resume={run_dir}")
+
+    torch.manual_seed(int(cfg.seed))
+    resumed_steps = int(state["counters"]["env_steps"]) if state else 0
+    parts = build_parts(cfg, env_seed=int(cfg.seed) + resumed_steps)
+    counters, eval_history = Counters(), []
+    if state is not None:
+        counters, eval_history = restore(parts, state, latest, cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)  # only once the config has built: a bad input leaves nothing
+    lock = lock_run_directory(run_dir)
+    try:
+        return _train_locked(cfg, run_dir, state, parts, counters, eval_history, resume)
+    finally:
+        lock.close()
+
+
+def _train_locked(cfg, run_dir: Path, state, parts, counters: Counters, eval_history, resume: bool) -> dict:
+    saved = cfg.copy()
+    with open_dict(saved):
+        saved.resume = None
+    write_text_atomic(run_dir / CONFIG_FILE, OmegaConf.to_yaml(saved))
+    counters.segments += 1
+
+    # A resumed run purges what was logged after its checkpoint (everything at the checkpoint's
+    # step was written before the checkpoint), a run resumed without one purges everything.
+    algorithm = parts.algorithm
+    step = counters.step(algorithm.step_unit)
+    logger = RunLogger(
+        run_dir,
+        tensorboard=cfg.logger.tensorboard,
+        progress=cfg.logger.progress,
+        total_steps=algorithm.budget(cfg),
+        initial_steps=step,
+        purge_step=(step + 1 if state is not None else 0) if resume else None,
+    )
+    if step == 0:
+        logger.text("config", config_markdown(cfg))
+    summary = Trainer(cfg, run_dir, parts, logger, counters, eval_history).run(state)
+    logger.close()
+    write_json_atomic(run_dir / SUMMARY_FILE, summary)
+    return summary

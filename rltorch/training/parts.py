@@ -1,0 +1,38 @@
+"""What a run is made of, built from config: the env, its evaluation copy, their description and
+the algorithm (looked up in the registry)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from torchrl.envs import TransformedEnv
+
+from rltorch.algorithms import algorithm_class
+from rltorch.algorithms.base import Algorithm
+from rltorch.training.builders import EnvInfo, build_env, env_info
+
+
+@dataclass
+class Parts:
+    env: TransformedEnv
+    eval_env: TransformedEnv
+    info: EnvInfo
+    algorithm: Algorithm
+    env_seed: int = 0
+
+
+def build_parts(cfg, *, env_seed: int) -> Parts:
+    device = cfg.train.device
+    cls = algorithm_class(cfg.algo.name)
+    kind = {"discrete": cls.discrete_actions, "algorithm": cfg.algo.name, "device": device}
+    env = build_env(cfg.env, seed=env_seed, **kind)
+    info = env_info(cfg.env, env)
+    eval_env = build_env(
+        cfg.env,
+        num_envs=cfg.eval.episodes,
+        seed=cfg.eval.seed,
+        kwargs_override=dict(cfg.eval.get("env_kwargs") or {}),
+        **kind,
+    )
+    algorithm = cls(cfg, info).to(device)
+    return Parts(env=env, eval_env=eval_env, info=info, algorithm=algorithm, env_seed=int(env_seed))
