@@ -1,7 +1,9 @@
-"""Environments: batched TorchRL envs that also expose their exact models where they have one."""
+"""Environments: batched TorchRL envs that declare what they offer beyond TorchRL's specs (their
+exact models, state box, goals, snapshots, ...) in ``capabilities()``: :mod:`rltorch.envs.spec`."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 from torchrl.envs import EnvBase
@@ -14,7 +16,13 @@ from rltorch.envs.fetch import FETCH_TASKS, FetchEnv, goal_reward, make_fetch
 from rltorch.envs.finite import FiniteMDPEnv
 from rltorch.envs.maze import MazeEnv, maze_mdp
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
+from rltorch.envs.spec import EnvCapabilities, attach_capabilities, describe_env
 from rltorch.errors import ConfigError
+
+
+def _gym_pendulum_capabilities() -> EnvCapabilities:
+    """Pendulum-v1 is TorchPendulumEnv's physics: its state box; Gymnasium truncates at 200 steps."""
+    return EnvCapabilities(state=TorchPendulumEnv.state_space(), episode_steps=200)
 
 
 def _gym_pendulum(batch_size=(), seed=None, vectorization: str = "async", **kwargs) -> EnvBase:
@@ -42,7 +50,7 @@ def _gym_pendulum(batch_size=(), seed=None, vectorization: str = "async", **kwar
         env = GymEnv("Pendulum-v1", **kwargs)
     if seed is not None:
         env.set_seed(int(seed))
-    return env
+    return attach_capabilities(env, _gym_pendulum_capabilities)
 
 
 ENVIRONMENTS: dict[str, Callable[..., EnvBase]] = {
@@ -65,6 +73,29 @@ def make_env(name: str, **kwargs) -> EnvBase:
     return ENVIRONMENTS[name](**kwargs)
 
 
+@functools.cache
+def envs_declaring(capability: str) -> tuple[str, ...]:
+    """The registered envs whose :class:`EnvCapabilities` (built once, unbatched, with the registry's
+    defaults) declare ``capability`` (a field that is set: not None, not False); envs that cannot be
+    built here (a missing simulator) are left out. For error messages."""
+    if capability not in EnvCapabilities.__dataclass_fields__:
+        raise ValueError(
+            f"{capability!r} is no field of EnvCapabilities: {list(EnvCapabilities.__dataclass_fields__)}"
+        )
+    names = []
+    for name in sorted(ENVIRONMENTS):
+        try:
+            env = make_env(name)
+        except Exception:  # e.g. no MuJoCo: the env is not available here, so not worth naming
+            continue
+        try:
+            if getattr(describe_env(env), capability) not in (None, False):
+                names.append(name)
+        finally:
+            env.close()
+    return tuple(names)
+
+
 __all__ = [
     "ENVIRONMENTS",
     "CartPoleEnv",
@@ -72,14 +103,17 @@ __all__ = [
     "CleaningRobotEnv",
     "DCMotorPendulumEnv",
     "DivergenceEnv",
+    "EnvCapabilities",
     "FETCH_TASKS",
     "FetchEnv",
     "FiniteMDPEnv",
     "MazeEnv",
     "TorchPendulumEnv",
     "cleaning_robot_mdp",
+    "describe_env",
     "divergence_mdp",
     "divergence_threshold",
+    "envs_declaring",
     "goal_reward",
     "make_env",
     "maze_mdp",

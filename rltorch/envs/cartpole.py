@@ -23,6 +23,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Composite, Unbounded
 
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
+from rltorch.envs.spec import EnvCapabilities
 from rltorch.errors import ConfigError, check_choice, check_finite_action, check_positive
 
 __all__ = ["CartPoleEnv"]
@@ -104,6 +105,17 @@ class CartPoleEnv(BatchedTorchEnv):
     @property
     def polemass_length(self) -> float:
         return self.masspole * self.length
+
+    def capabilities(self) -> EnvCapabilities:
+        """The exact model ``dynamics`` with its terminal test, snapshots, ``max_steps``, the state's names
+        (no state box: x and x_dot are unbounded)."""
+        return EnvCapabilities(
+            dynamics=self.dynamics,
+            is_terminal=self.is_terminal,
+            can_snapshot=True,
+            episode_steps=self.max_steps,
+            physical_state_names=self.state_names,
+        )
 
     def _reset_box(self, reset_low, reset_high) -> tuple[torch.Tensor, torch.Tensor]:
         def as_bound(value, name):

@@ -53,12 +53,14 @@ import math
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torch import nn
 from torchrl.data import Bounded, Composite, Unbounded
 
 from rltorch.control import PID
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.envs.cartpole import CartPoleEnv
 from rltorch.envs.pendulum import StateBounds
+from rltorch.envs.spec import EnvCapabilities, StateSpace
 from rltorch.errors import ConfigError, check_finite_action, check_positive
 
 __all__ = ["CascadeCartPoleEnv"]
@@ -184,6 +186,18 @@ class CascadeCartPoleEnv(BatchedTorchEnv):
         self._make_specs()
         self.rng = plant.rng
         self.set_seed(seed)
+
+    def capabilities(self) -> EnvCapabilities:
+        """The inner loop's view (e, theta_dot) as the state box (it is the observation), the
+        cart-pole's terminal test and state names, snapshots (the PID's buffers), ``max_steps``."""
+        state = StateSpace(*self.state_bounds, (), self.observation_names, nn.Identity(), nn.Identity())
+        return EnvCapabilities(
+            state=state,
+            is_terminal=self.plant.is_terminal,
+            can_snapshot=True,
+            episode_steps=self.max_steps,
+            physical_state_names=self.plant.state_names,
+        )
 
     # -- configuration --------------------------------------------------------------------------
     def _reference_range(self, reference_range) -> tuple[float, float]:

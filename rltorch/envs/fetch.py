@@ -26,6 +26,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from rltorch.envs.spec import ACHIEVED_GOAL, DESIRED_GOAL, EnvCapabilities, GoalConditioning
 from rltorch.errors import ConfigError, check_finite_action
 
 FETCH_TASKS: dict[str, str] = {
@@ -159,7 +160,7 @@ class FetchEnv(EnvBase):
         self.vector_env = vector(factories, autoreset_mode=gym.vector.AutoresetMode.DISABLED)
         spaces = self.vector_env.single_observation_space
         n = self.num_envs
-        dims = {key: int(spaces[key].shape[0]) for key in ("observation", "achieved_goal", "desired_goal")}
+        dims = {key: int(spaces[key].shape[0]) for key in ("observation", ACHIEVED_GOAL, DESIRED_GOAL)}
         self.observation_spec = Composite(
             **{
                 key: Unbounded(shape=(n, dim), dtype=torch.float32, device=device)
@@ -187,7 +188,7 @@ class FetchEnv(EnvBase):
     def _observation(self, obs: dict, success: np.ndarray) -> dict:
         out = {
             key: torch.as_tensor(obs[key], dtype=torch.float32, device=self.device)
-            for key in ("observation", "achieved_goal", "desired_goal")
+            for key in ("observation", ACHIEVED_GOAL, DESIRED_GOAL)
         }
         out["is_success"] = torch.as_tensor(success, device=self.device).reshape(self.num_envs, 1).bool()
         return out
@@ -258,6 +259,11 @@ class FetchEnv(EnvBase):
         self.vector_env.call("load_snapshot")
 
     # -- models and rendering -------------------------------------------------------------------
+    def capabilities(self) -> EnvCapabilities:
+        """Goal conditioning with the task's reward of goals, snapshots, rendering, ``max_steps``."""
+        goals = GoalConditioning(int(self.observation_spec[DESIRED_GOAL].shape[-1]), self.reward_function())
+        return EnvCapabilities(goals=goals, can_snapshot=True, can_render=True, episode_steps=self.max_steps)
+
     def reward_function(self):
         """r(achieved, desired) of this task in torch (:func:`goal_reward` with its reward type)."""
         return functools.partial(goal_reward, reward_type=self.reward_type)

@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torch import nn
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from rltorch.envs.snapshot import GeneratorEnv
+from rltorch.envs.spec import EnvCapabilities, StateSpace
 from rltorch.errors import ConfigError, check_action_index
 from rltorch.mdp import FiniteMDP
 
@@ -61,6 +63,21 @@ class FiniteMDPEnv(GeneratorEnv, EnvBase):
             truncated=Categorical(n=2, shape=shape + (1,), dtype=torch.bool),
             shape=shape,
         )
+
+    def capabilities(self) -> EnvCapabilities:
+        """The exact model ``mdp``; the state box is the observations' bounding box, widened by 0.5
+        (a grid cell around every integer coordinate); snapshots; ``max_steps``."""
+        observations = self.observations
+        pad = 0.5 * torch.ones(observations.shape[-1])
+        state = StateSpace(
+            observations.min(0).values - pad,
+            observations.max(0).values + pad,
+            (),
+            tuple(f"x{i}" for i in range(observations.shape[-1])),
+            nn.Identity(),
+            None,
+        )
+        return EnvCapabilities(state=state, mdp=self.mdp, can_snapshot=True, episode_steps=self.max_steps)
 
     def _set_seed(self, seed: int | None):
         self.rng.manual_seed(0 if seed is None else int(seed))

@@ -3,7 +3,8 @@
 Both envs are stateless in TorchRL's sense: the physical state ``"state"`` = [theta, thetadot]
 and the step counter ``"step_count"`` travel in the tensordict (they sit in the state spec and
 in the observation spec), so ``_step`` is a pure function of its input and N copies step in
-one tensor op. ``env.dynamics(state, action)`` is the bare physics, usable as an exact model.
+one tensor op. ``env.dynamics(state, action)`` is the bare physics, usable as an exact model
+(declared with the state box in ``env.capabilities()``, :mod:`rltorch.envs.spec`).
 
 Keys: ``"observation"``, ``"state"``, ``"step_count"`` [*B, 1] int64, ``"action"`` [*B, 1],
 ``"reward"`` [*B, 1], ``"done"`` / ``"terminated"`` / ``"truncated"`` [*B, 1] bool.
@@ -23,14 +24,24 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torch import nn
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
+from rltorch.envs.spec import VIDEO_SIZE, EnvCapabilities, StateSpace
 from rltorch.errors import ConfigError, check_finite_action, check_positive
 
-__all__ = ["DCMotorPendulumEnv", "StateBounds", "TorchPendulumEnv", "angle_normalize"]
+__all__ = [
+    "CosSinToAngle",
+    "DCMotorPendulumEnv",
+    "StateBounds",
+    "TorchPendulumEnv",
+    "angle_normalize",
+    "render_pendulum",
+]
 
 
 class StateBounds(NamedTuple):
@@ -45,12 +56,27 @@ def angle_normalize(theta: torch.Tensor) -> torch.Tensor:
     return torch.remainder(theta + math.pi, 2 * math.pi) - math.pi
 
 
+class CosSinToAngle(nn.Module):
+    """[cos th, sin th, thdot] -> [atan2(sin th, cos th), thdot]: the pendulum's physical state."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.stack([torch.atan2(x[..., 1], x[..., 0]), x[..., 2]], -1)
+
+
+def render_pendulum(states: torch.Tensor) -> np.ndarray:
+    """States [T, 2] (theta, thetadot) -> frames [T, 3, H, W] uint8 of the rod, ``VIDEO_SIZE`` pixels a side."""
+    from rltorch.plots import pendulum_frames
+
+    return pendulum_frames(states[..., 0].cpu().numpy(), size=VIDEO_SIZE)
+
+
 class _BatchedPendulum(BatchedTorchEnv):
     """Specs, partial resets, seeding and truncation shared by both pendulums."""
 
     _supports_set_state = True
     state_bounds: StateBounds
     max_action: float
+    dt: float  # seconds per step
     obs_dim: int
     state_dim = 2  # (theta, thetadot)
     success_tolerance: tuple[float, float] | None = None  # is_success: |theta| < a and |thetadot| < b
@@ -62,6 +88,32 @@ class _BatchedPendulum(BatchedTorchEnv):
         self._make_specs()
         self.rng = torch.Generator(device=self.device)
         self.set_seed(seed)
+
+    @classmethod
+    def state_space(cls) -> StateSpace:
+        """The box ``state_bounds`` of (theta, thetadot), theta periodic; the observation maps back
+        through :class:`CosSinToAngle` ([cos, sin, thetadot]) or is the state itself."""
+        low, high = cls.state_bounds
+        from_observation = CosSinToAngle() if cls.obs_dim == 3 else nn.Identity()
+        return StateSpace(
+            low,
+            high,
+            (0,),
+            ("theta", "thetadot"),
+            from_observation,
+            cls.observation_from_state,
+            render_pendulum,
+        )
+
+    def capabilities(self) -> EnvCapabilities:
+        """The state box, the exact never-terminating model ``dynamics``, snapshots, dt and max_steps."""
+        return EnvCapabilities(
+            state=self.state_space(),
+            dynamics=self.dynamics,
+            can_snapshot=True,
+            dt=float(self.dt),
+            episode_steps=self.max_steps,
+        )
 
     def _state_box(self):
         low, high = self.state_bounds

@@ -19,8 +19,10 @@ class GeneratorEnv:
     rng: torch.Generator
 
     def snapshot(self) -> dict:
-        """``{"rng": generator state, "buffers": state_dict()}``: plain tensors, for checkpoints."""
-        return {"rng": self.rng.get_state(), "buffers": dict(self.state_dict())}
+        """``{"rng": generator state, "buffers": state_dict()}``: plain tensors, for checkpoints; copies,
+        so later steps (the cascade's PID updates its buffers in place) leave the snapshot as it was."""
+        buffers = {key: value.clone() for key, value in self.state_dict().items()}
+        return {"rng": self.rng.get_state(), "buffers": buffers}
 
     def load_snapshot(self, snapshot: dict) -> None:
         """Restores what :meth:`snapshot` returned (of an env built with the same config)."""

@@ -40,9 +40,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
+from torchrl.data import Bounded
+from torchrl.envs import EnvBase
 
 from rltorch.approximators import FuzzyGrid
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv, angle_normalize
+from rltorch.envs.spec import describe_env
 from rltorch.errors import ConfigError
 from rltorch.planning.dp import PlanningResult, _check_budget, _Monitor
 
@@ -97,17 +100,41 @@ def _check_substeps(substeps) -> int:
 
 
 def _dynamics(model) -> Callable:
-    dynamics = getattr(model, "dynamics", model)
-    if not callable(dynamics):
+    """f of an env that declares ``dynamics`` (:mod:`rltorch.envs.spec`), or ``model`` itself."""
+    if isinstance(model, EnvBase):
+        dynamics = describe_env(model).dynamics
+        if dynamics is None:
+            raise ConfigError(
+                f"model must be an env with dynamics(state, action) -> (next_state, reward) or such a "
+                f"callable; env {type(model).__name__} declares none"
+            )
+        return dynamics
+    if not callable(model):
         raise ConfigError(
             "model must be an env with dynamics(state, action) -> (next_state, reward) or such a "
             f"callable, got {type(model).__name__}"
         )
-    return dynamics
+    return model
+
+
+def _state_bounds(model) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The state box an env declares; None for a bare dynamics callable."""
+    state = describe_env(model).state if isinstance(model, EnvBase) else None
+    return None if state is None else (state.low, state.high)
+
+
+def _max_action(model) -> float | None:
+    """The bound of an env's one-dimensional continuous action (its action spec); None otherwise."""
+    if not isinstance(model, EnvBase):
+        return None
+    spec = model.full_action_spec_unbatched["action"]
+    if not isinstance(spec, Bounded) or not spec.dtype.is_floating_point or spec.space.high.numel() != 1:
+        return None
+    return float(spec.space.high.reshape(()))
 
 
 def _build_grid(model, grid) -> FuzzyGrid:
-    bounds = getattr(model, "state_bounds", None)
+    bounds = _state_bounds(model)
     dims = None if bounds is None else int(torch.as_tensor(bounds[0]).numel())
     if isinstance(grid, FuzzyGrid):
         if dims is not None and grid.in_dim != dims:
@@ -133,7 +160,7 @@ def _build_grid(model, grid) -> FuzzyGrid:
         raise ConfigError(f"{allowed}, got {grid!r}")
     if bounds is None:
         raise ConfigError(
-            "grid given as core counts needs a model with state_bounds; pass a FuzzyGrid instead"
+            "grid given as core counts needs an env model that declares its state box; pass a FuzzyGrid instead"
         )
     return FuzzyGrid(bounds[0], bounds[1], [int(c) for c in counts])
 
@@ -148,9 +175,11 @@ def _build_actions(model, actions, dtype) -> torch.Tensor:
     if isinstance(actions, int):
         if actions < 2:
             raise ConfigError(f"{allowed}, got {actions!r}")
-        high = getattr(model, "max_action", None)
+        high = _max_action(model)
         if high is None:
-            raise ConfigError(f"actions={actions} needs a model with max_action; pass the action values")
+            raise ConfigError(
+                f"actions={actions} needs an env model with one bounded action; pass the action values"
+            )
         return torch.linspace(-float(high), float(high), actions, dtype=dtype).unsqueeze(-1)
     try:
         values = torch.as_tensor(actions, dtype=dtype)
@@ -341,12 +370,12 @@ def fuzzy_q_iteration(
 
     over all cores x_i and actions u at once (Jacobi sweeps), with r the (discounted, when
     ``substeps`` = k > 1) reward of holding u for k steps and phi the triangular memberships of
-    ``grid``. ``model`` is an env with ``dynamics(state [..., d], action [..., a]) ->
-    (next_state, reward [..., 1])`` (:class:`~rltorch.envs.TorchPendulumEnv`,
+    ``grid``. ``model`` is an env that declares ``dynamics(state [..., d], action [..., a]) ->
+    (next_state, reward [..., 1])`` (:mod:`rltorch.envs.spec`; :class:`~rltorch.envs.TorchPendulumEnv`,
     :class:`~rltorch.envs.DCMotorPendulumEnv`) or such a callable. ``grid`` is a
-    :class:`FuzzyGrid` or the number of cores per dimension over ``model.state_bounds``;
-    ``actions`` the action values [M] / [M, a] or a count M >= 2 spread over
-    [-model.max_action, model.max_action]. ``theta0`` [N, M] defaults to zeros; the fixed
+    :class:`FuzzyGrid` or the number of cores per dimension over the env's declared state box;
+    ``actions`` the action values [M] / [M, a] or a count M >= 2 spread over the env's action
+    bounds [-max_action, max_action]. ``theta0`` [N, M] defaults to zeros; the fixed
     point does not depend on it. Stops when the largest change of theta in a sweep, relative to
     max(1, max |theta|), is <= ``tol`` (the criterion of :func:`sample_based_q_iteration`;
     the distance to the fixed point is then at most gamma^k / (1 - gamma^k) times that).

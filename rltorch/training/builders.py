@@ -15,7 +15,6 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
-import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
@@ -39,16 +38,11 @@ from rltorch.approximators import (
 )
 from rltorch.approximators.normalizer import RunningNorm
 from rltorch.choices import AVERAGING_OUTPUTS, HER_STRATEGIES, OPTIMIZERS, SAMPLERS
-from rltorch.envs import ENVIRONMENTS, FETCH_TASKS, make_env
-from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
+from rltorch.envs import ENVIRONMENTS, FETCH_TASKS, envs_declaring, make_env
+from rltorch.envs.spec import ACHIEVED_GOAL, DESIRED_GOAL, EnvInfo, describe_env
+from rltorch.envs.spec import VIDEO_SIZE as VIDEO_SIZE
+from rltorch.envs.spec import StateSpace as StateSpace
 from rltorch.errors import ConfigError, check_choice, check_positive
-
-
-class CosSinToAngle(nn.Module):
-    """[cos th, sin th, thdot] -> [atan2(sin th, cos th), thdot]: the pendulum's physical state."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.stack([torch.atan2(x[..., 1], x[..., 0]), x[..., 2]], -1)
 
 
 class ScaleToUnitBox(nn.Module):
@@ -62,89 +56,6 @@ class ScaleToUnitBox(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return (x.to(self.low.dtype) - self.low) * self.scale - 1.0
 
-
-@dataclass
-class StateSpace:
-    """The box of an env's physical state, the input of grid features and of surface plots."""
-
-    low: torch.Tensor
-    high: torch.Tensor
-    periodic: tuple[int, ...]
-    names: tuple[str, ...]
-    from_observation: nn.Module  # observation -> state
-    to_observation: Callable[[torch.Tensor], torch.Tensor] | None  # state -> observation (surfaces)
-    render: Callable[[torch.Tensor], np.ndarray] | None = None  # states [T, d] -> frames [T, 3, H, W] uint8
-
-
-@dataclass
-class EnvInfo:
-    """What builders and the loop need to know of an env, read from its specs."""
-
-    name: str
-    num_actions: int
-    observation_dim: int
-    observation_low: torch.Tensor | None
-    observation_high: torch.Tensor | None
-    action_values: torch.Tensor | None  # [M, d] continuous action of each index (None: native discrete)
-    state: StateSpace | None
-    num_states: int | None  # finite envs: the index in key "state"
-    max_steps: int
-    action_low: torch.Tensor | None = None  # [d] bounds of the continuous action (None: native discrete)
-    action_high: torch.Tensor | None = None
-    discrete: bool = True  # the built env's action is an index in 0..num_actions-1
-    goal_dim: int = 0  # goal-conditioned envs (Fetch): size of desired_goal / achieved_goal
-    goal_reward: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None  # r(achieved, desired)
-    has_success: bool = False  # the env writes ``is_success``
-    observation_key: str = "observation"  # what the networks read (NETWORK_INPUT behind a NetworkInput)
-    model: Callable | None = (
-        None  # dynamics(state, action) -> (next_state, reward): never-terminating torch plants (planners)
-    )
-    dt: float | None = None  # seconds per env step (the time axis of trajectory plots)
-    physical_state_names: tuple[str, ...] | None = None  # the env's own state, where it holds more than the observation
-    can_snapshot: bool = False  # snapshot() / load_snapshot(): exact resume of the copies between batches
-    can_render: bool = False  # render_frames(): [N, H, W, 3] uint8 frames of every copy (videos)
-
-    @property
-    def action_dim(self) -> int:
-        return 0 if self.action_low is None else int(self.action_low.numel())
-
-
-VIDEO_SIZE = 240  # pixels of evaluation videos (a side)
-
-
-def _render_pendulum(states: torch.Tensor) -> np.ndarray:
-    from rltorch.plots import pendulum_frames
-
-    return pendulum_frames(states[..., 0].cpu().numpy(), size=VIDEO_SIZE)
-
-
-def _pendulum_state(env_cls) -> StateSpace:
-    low, high = env_cls.state_bounds
-    from_observation = CosSinToAngle() if env_cls.obs_dim == 3 else nn.Identity()
-    return StateSpace(
-        low,
-        high,
-        (0,),
-        ("theta", "thetadot"),
-        from_observation,
-        env_cls.observation_from_state,
-        _render_pendulum,
-    )
-
-
-STATE_SPACES: dict[str, Callable[[], StateSpace]] = {
-    "pendulum": lambda: _pendulum_state(TorchPendulumEnv),
-    "gym_pendulum": lambda: _pendulum_state(TorchPendulumEnv),
-    "dc_motor_pendulum": lambda: _pendulum_state(DCMotorPendulumEnv),
-    # the inner loop's view (theta - theta_ref, theta_dot) of the cascade cart-pole is its observation
-    "cartpole_cascade": lambda: StateSpace(
-        *ENVIRONMENTS["cartpole_cascade"].state_bounds,
-        (),
-        ENVIRONMENTS["cartpole_cascade"].observation_names,
-        nn.Identity(),
-        nn.Identity(),
-    ),
-}
 
 DEFAULT_MAX_STEPS = 1000
 
@@ -217,7 +128,8 @@ def build_env(
 
 
 def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
-    """Reads the specs of a built env (see :func:`build_env`)."""
+    """Reads the specs of a built env (see :func:`build_env`) and the capabilities its base env
+    declares (:func:`~rltorch.envs.spec.describe_env`)."""
     grid = next((t for t in env.transform if isinstance(t, ActionGrid)), None)
     action_spec = env.full_action_spec_unbatched["action"]
     base_action = env.base_env.full_action_spec_unbatched["action"]
@@ -232,29 +144,10 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
     low = high = None
     if isinstance(obs_spec, Bounded):
         low, high = obs_spec.space.low.float(), obs_spec.space.high.float()
-    base = env.base_env
-    num_states = None
-    state = STATE_SPACES[cfg_env.name]() if cfg_env.name in STATE_SPACES else None
-    if hasattr(base, "mdp"):
-        num_states = base.mdp.num_states
-        observations = base.observations
-        pad = 0.5 * torch.ones(observations.shape[-1])
-        state = StateSpace(
-            observations.min(0).values - pad,
-            observations.max(0).values + pad,
-            (),
-            tuple(f"x{i}" for i in range(observations.shape[-1])),
-            nn.Identity(),
-            None,
-        )
     observation_keys = env.full_observation_spec_unbatched.keys()
-    goal_dim = 0
-    if "desired_goal" in observation_keys and "achieved_goal" in observation_keys:
-        goal_dim = int(env.full_observation_spec_unbatched["desired_goal"].shape[-1])
-    names = getattr(base, "state_names", None) or getattr(getattr(base, "plant", None), "state_names", None)
-    max_steps = cfg_env.max_steps or getattr(base, "max_steps", None)
-    if max_steps is None and cfg_env.name == "gym_pendulum":
-        max_steps = 200
+    capabilities = describe_env(env.base_env)
+    goals = capabilities.goals
+    max_steps = cfg_env.max_steps or capabilities.episode_steps
     return EnvInfo(
         name=cfg_env.name,
         num_actions=num_actions,
@@ -262,22 +155,20 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
         observation_low=low,
         observation_high=high,
         action_values=None if grid is None else grid.grid.clone(),
-        state=state,
-        num_states=num_states,
+        state=capabilities.state,
+        num_states=None if capabilities.mdp is None else capabilities.mdp.num_states,
         max_steps=int(max_steps or DEFAULT_MAX_STEPS),
         action_low=action_low,
         action_high=action_high,
         discrete=discrete,
-        goal_dim=goal_dim,
-        goal_reward=base.reward_function() if goal_dim and hasattr(base, "reward_function") else None,
+        goal_dim=0 if goals is None else goals.dim,
+        goal_reward=None if goals is None else goals.reward,
         has_success="is_success" in observation_keys,
-        model=base.dynamics
-        if state is not None and hasattr(base, "dynamics") and not hasattr(base, "is_terminal")
-        else None,
-        dt=float(base.dt) if getattr(base, "dt", None) else None,
-        physical_state_names=tuple(names) if names else None,
-        can_snapshot=hasattr(base, "snapshot"),
-        can_render=hasattr(base, "render_frames"),
+        model=capabilities.model,
+        dt=capabilities.dt,
+        physical_state_names=capabilities.physical_state_names,
+        can_snapshot=capabilities.can_snapshot,
+        can_render=capabilities.can_render,
     )
 
 
@@ -322,9 +213,9 @@ class NetworkInput(TensorDictModuleBase):
         if self.norm is None:
             return
         rows = [self.inputs(batch)]
-        if "desired_goal" in self.keys and ("next", "achieved_goal") in batch.keys(True):
+        if DESIRED_GOAL in self.keys and ("next", ACHIEVED_GOAL) in batch.keys(True):
             # the relabelled goals hindsight replay will show the networks are achieved goals
-            rows.append(torch.cat([batch.get("observation"), batch.get(("next", "achieved_goal"))], -1))
+            rows.append(torch.cat([batch.get("observation"), batch.get(("next", ACHIEVED_GOAL))], -1))
         self.norm.update(torch.cat([row.reshape(-1, self.dim) for row in rows]))
 
 
@@ -336,7 +227,7 @@ def build_network_input(cfg_algo, info: EnvInfo) -> tuple[NetworkInput | None, E
         return None, info
     if info.observation_key != "observation" or info.num_states is not None:
         raise ConfigError(f"algo.input_norm needs a vector observation; env {info.name!r} has a finite state")
-    keys = ["observation", "desired_goal"] if info.goal_dim else ["observation"]
+    keys = ["observation", DESIRED_GOAL] if info.goal_dim else ["observation"]
     dim = info.observation_dim + info.goal_dim
     norm = (
         RunningNorm(dim, clip=check_positive(cfg_algo.get("input_clip", 5.0), "algo.input_clip"))
@@ -433,7 +324,7 @@ class InputSpace:
         if info.state is None:
             raise ConfigError(
                 f"approximator={approximator!r} needs a bounded physical state; env {info.name!r} has none "
-                f"(envs with one: {sorted(STATE_SPACES)} and the finite envs)"
+                f"(envs with one: {list(envs_declaring('state'))})"
             )
         space = info.state
         if not self.with_action:
@@ -718,14 +609,14 @@ def build_replay_buffer(
     reward, scale = info.goal_reward, float(cfg_algo.reward_scale)
 
     def relabelled_reward(data: TensorDictBase) -> torch.Tensor:
-        return reward(data.get(("next", "achieved_goal")), data.get("desired_goal")) * scale
+        return reward(data.get(("next", ACHIEVED_GOAL)), data.get(DESIRED_GOAL)) * scale
 
     return HERReplayBuffer(
         relabelled_reward,
         her_ratio=float(her.ratio),
         strategy=her.strategy,
-        goal_key="desired_goal",
-        achieved_goal_key=("next", "achieved_goal"),
+        goal_key=DESIRED_GOAL,
+        achieved_goal_key=("next", ACHIEVED_GOAL),
         storage=storage,
         batch_size=int(cfg_algo.batch_size),
     )
