@@ -1,3 +1,35 @@
-"""rltorch: reinforcement learning for robot control with function approximators, on TorchRL."""
+"""rltorch: reinforcement learning for robot control with function approximators, on TorchRL.
+
+Layers, bottom to top; a module imports only from its own package and from packages of lower
+layers (``tests/test_layers.py`` walks every import, lazy ones included), and nothing outside
+``rltorch.training`` and ``rltorch.report`` loads Hydra or OmegaConf:
+
+1. ``errors``, ``choices``, ``compat``, ``plots``: one error type, the allowed values, the
+   TorchRL privates we touch, figures
+2. ``settings`` (declared config fields), ``mdp`` (finite MDPs)
+3. ``control``: PID
+4. ``approximators`` (feature maps, heads, the action grid), ``exploration`` (schedules, policies)
+5. ``envs``: the environments, their declared capabilities, ``build_env`` / ``env_info``
+6. ``objectives``: the TorchRL losses
+7. ``planning``, ``learning``: DP and fuzzy Q-iteration; online tabular / linear learners
+8. ``lectures``: the decks' experiments as functions
+9. ``algorithms``: the registry, the contract, one module per algorithm, their networks and buffers
+10. ``training``: the Hydra app (config, trainer, hooks, collectors, checkpoints)
+11. ``report``: reports over run directories
+"""
 
 __version__ = "0.1.0"
+
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("errors", "choices", "compat", "plots"),
+    ("settings", "mdp"),
+    ("control",),
+    ("approximators", "exploration"),
+    ("envs",),
+    ("objectives",),
+    ("planning", "learning"),
+    ("lectures",),
+    ("algorithms",),
+    ("training",),
+    ("report",),
+)

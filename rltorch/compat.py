@@ -45,4 +45,4 @@ def foreach_lerp_(targets: list, sources: list, weight: float) -> None:
     torch._foreach_lerp_(targets, sources, weight)
 
 
-TENSORDICT_MODULE_WRITE = "_write_to_tensordict"  # overridden by rltorch.training.builders.TensorModule
+TENSORDICT_MODULE_WRITE = "_write_to_tensordict"  # overridden by rltorch.algorithms.networks.TensorModule

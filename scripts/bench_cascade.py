@@ -43,8 +43,8 @@ import torch  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp  # noqa: E402
 
-from rltorch.control.response import STEP, step_metrics, step_response  # noqa: E402
 from rltorch.envs import make_env  # noqa: E402
+from rltorch.envs.response import STEP, step_metrics, step_response  # noqa: E402
 from rltorch.training import checkpoint as ckpt  # noqa: E402
 from rltorch.training import compose_config, train  # noqa: E402
 from scripts.demo_cascade import parts_at  # noqa: E402

@@ -286,8 +286,8 @@ def throughput() -> None:
 
     from rltorch.algorithms import build_algorithm
     from rltorch.envs import make_env
+    from rltorch.envs.build import build_env, env_info
     from rltorch.training import compose_config
-    from rltorch.training.builders import build_env, env_info
 
     torch.set_num_threads(1)
     steps = 3000

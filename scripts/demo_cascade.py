@@ -41,11 +41,11 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
 
-from rltorch.control.response import STEP, step_metrics, step_response, trace  # noqa: E402
+from rltorch.envs.build import build_env  # noqa: E402
+from rltorch.envs.response import STEP, step_metrics, step_response, trace  # noqa: E402
 from rltorch.plots import state_grid  # noqa: E402
 from rltorch.training import checkpoint as ckpt  # noqa: E402
 from rltorch.training import compose_config, load_run_config, surface_figure, train  # noqa: E402
-from rltorch.training.builders import build_env  # noqa: E402
 from rltorch.training.parts import build_parts  # noqa: E402
 from rltorch.training.rundir import CHECKPOINT_DIR  # noqa: E402
 from rltorch.training.state import restore  # noqa: E402

@@ -13,12 +13,11 @@ from tensordict.nn import TensorDictModule
 
 from rltorch.algorithms import build_algorithm
 from rltorch.approximators import LinearPolicy, LinearV, OneHot
+from rltorch.envs.build import build_env, env_info
 from rltorch.errors import ConfigError
-from rltorch.exploration import EpsilonSchedule
+from rltorch.exploration import EpsilonSchedule, GaussianExploration
 from rltorch.objectives import ActorCriticLoss
 from rltorch.training import compose_config, train
-from rltorch.training.builders import build_env, env_info
-from rltorch.training.exploration import GaussianExploration
 
 QUIET = ["logger=quiet", "experiment=smoke"]
 ALPHA = 0.1

@@ -187,8 +187,8 @@ def test_check_env_specs(batch_size):
 
 
 def test_registered_and_configured():
+    from rltorch.envs.build import build_env, env_info
     from rltorch.training import compose_config
-    from rltorch.training.builders import build_env, env_info
 
     assert isinstance(make_env("cartpole", batch_size=3), CartPoleEnv)
     cfg = compose_config(["env=cartpole"])

@@ -10,9 +10,9 @@ from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from rltorch.envs import CascadeCartPoleEnv, make_env
+from rltorch.envs.build import build_env, env_info
 from rltorch.errors import ConfigError
 from rltorch.training import compose_config, train
-from rltorch.training.builders import build_env, env_info
 from rltorch.training.evaluation import evaluate
 
 

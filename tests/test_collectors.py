@@ -141,7 +141,7 @@ import sys
 from torchrl.collectors import MultiSyncCollector
 from rltorch.algorithms import build_algorithm
 from rltorch.training import compose_config
-from rltorch.training.builders import build_env, env_info
+from rltorch.envs.build import build_env, env_info
 from rltorch.training.collectors import shutdown_collector
 
 CFG = compose_config(["experiment=smoke", "logger=quiet", "algo=actor_critic_replay"])

@@ -36,9 +36,7 @@ def collector():
 def test_collector_carrier_is_the_copies_state_between_batches(collector):
     carrier = compat.collector_carrier(collector)
     assert isinstance(carrier, TensorDictBase), "torchrl Collector._carrier is gone or changed type"
-    assert carrier.batch_size == torch.Size([2]) and "observation" in carrier, (
-        "Collector._carrier changed"
-    )
+    assert carrier.batch_size == torch.Size([2]) and "observation" in carrier, "Collector._carrier changed"
 
 
 def test_collector_traj_pool_has_a_state_dict(collector):

@@ -13,9 +13,9 @@ from torchrl.collectors import Collector
 from rltorch.algorithms import build_algorithm
 from rltorch.approximators.normalizer import RunningNorm
 from rltorch.envs import FETCH_TASKS, FetchEnv, goal_reward, make_env
+from rltorch.envs.build import build_env, env_info
 from rltorch.errors import ConfigError
 from rltorch.training import compose_config, train
-from rltorch.training.builders import build_env, env_info
 from rltorch.training.state import restore
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::UserWarning")

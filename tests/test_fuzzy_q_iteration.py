@@ -223,7 +223,7 @@ def test_the_planner_run_computes_the_planning_apis_fixed_point_and_logs_like_an
 
 
 def evaluate_zero_torque(cfg) -> float:
-    from rltorch.training.builders import build_env
+    from rltorch.envs.build import build_env
     from rltorch.training.evaluation import evaluate
 
     env = build_env(cfg.env, num_envs=cfg.eval.episodes, seed=cfg.eval.seed, discrete=True)

@@ -21,12 +21,11 @@ import torch
 from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ConfigAttributeError, ValidationError
 
+from rltorch.envs.build import build_env, env_info
 from rltorch.errors import ConfigError
-from rltorch.exploration import EpsilonSchedule
+from rltorch.exploration import EpsilonGreedy, EpsilonSchedule
 from rltorch.training import checkpoint as ckpt
 from rltorch.training import compose_config, train
-from rltorch.training.builders import build_env, env_info
-from rltorch.training.exploration import EpsilonGreedy
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "train.py"
@@ -143,7 +142,7 @@ def test_tensorboard_tags(tmp_path):
 
 
 def test_a_grid_covers_the_configured_state_box():
-    from rltorch.training.builders import build_q_network
+    from rltorch.algorithms.networks import build_q_network
 
     cfg = compose_config(
         ["approximator=fuzzy", "approximator.state_low=[-3,-20]", "approximator.state_high=[3,20]"]
@@ -749,7 +748,7 @@ def test_a_hard_target_is_copied_every_target_period_updates(period):
 
     cfg = compose_config(["algo.target_update=hard", f"algo.target_period={period}"])
     env = build_env(cfg.env, seed=0, discrete=True)
-    from rltorch.training.builders import build_q_network
+    from rltorch.algorithms.networks import build_q_network
 
     loss = build_loss(cfg.algo, build_q_network(cfg.approximator, env_info(cfg.env, env)))
     updater = build_target_updater(cfg.algo, loss)

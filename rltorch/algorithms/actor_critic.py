@@ -12,13 +12,13 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from rltorch.algorithms.base import Algorithm, optimizer_step
+from rltorch.algorithms.base import Algorithm
+from rltorch.algorithms.networks import build_actor, build_state_value
+from rltorch.algorithms.optim import make_optimizer, optimizer_step
 from rltorch.choices import ACTOR_RULES, ESTIMATORS, OPTIMIZERS, UPDATES
 from rltorch.errors import check_choice, check_positive
-from rltorch.exploration import EpsilonSchedule
+from rltorch.exploration import EpsilonSchedule, GaussianExploration
 from rltorch.objectives.actor_critic import ActorCriticLoss
-from rltorch.training.builders import build_actor, build_state_value, make_optimizer
-from rltorch.training.exploration import GaussianExploration
 
 
 def build_gaussian_exploration(cfg_exploration, info) -> GaussianExploration:

@@ -18,16 +18,13 @@ import torch
 from tensordict import TensorDictBase
 
 from rltorch.algorithms.actor_critic import build_gaussian_exploration
-from rltorch.algorithms.base import Algorithm, optimizer_step
+from rltorch.algorithms.base import Algorithm
+from rltorch.algorithms.networks import build_actor, build_state_action_value
+from rltorch.algorithms.optim import make_optimizer, optimizer_step
+from rltorch.algorithms.replay import build_replay_buffer
 from rltorch.choices import REPLAY_LOSSES
 from rltorch.errors import ConfigError, check_choice, check_nonnegative, check_positive
 from rltorch.objectives.deterministic import DeterministicActorCriticLoss
-from rltorch.training.builders import (
-    build_actor,
-    build_replay_buffer,
-    build_state_action_value,
-    make_optimizer,
-)
 
 LOSSES = REPLAY_LOSSES
 

@@ -16,20 +16,23 @@ from tensordict.nn import TensorDictSequential
 from torchrl.modules import QValueModule
 from torchrl.objectives import HardUpdate
 
-from rltorch.algorithms.base import Algorithm, optimizer_step
-from rltorch.choices import LOSS_FUNCTIONS, REDUCTIONS, TARGET_UPDATES, TARGETS, TRUNK_MODES, UPDATES
+from rltorch.algorithms.base import Algorithm
+from rltorch.algorithms.networks import build_q_network
+from rltorch.algorithms.optim import HeadTrunkOptimizer, make_optimizer, optimizer_step
+from rltorch.algorithms.replay import build_replay_buffer
+from rltorch.choices import (
+    LOSS_FUNCTIONS,
+    OPTIMIZERS,
+    REDUCTIONS,
+    TARGET_UPDATES,
+    TARGETS,
+    TRUNK_MODES,
+    UPDATES,
+)
 from rltorch.errors import ConfigError, check_choice, check_positive
-from rltorch.exploration import EpsilonSchedule
+from rltorch.exploration import EpsilonGreedy, EpsilonSchedule
 from rltorch.objectives import ApproxQLoss
 from rltorch.objectives.updaters import ForeachSoftUpdate
-from rltorch.training.builders import (
-    OPTIMIZERS,
-    HeadTrunkOptimizer,
-    build_q_network,
-    build_replay_buffer,
-    make_optimizer,
-)
-from rltorch.training.exploration import EpsilonGreedy
 
 
 def build_loss(cfg_algo, value_network) -> ApproxQLoss:

@@ -26,23 +26,11 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torch import nn
 
+from rltorch.algorithms.networks import build_network_input
 from rltorch.algorithms.schemas import ALGORITHMS
+from rltorch.envs.spec import EnvInfo
 from rltorch.errors import ConfigError, check_discount, check_positive
 from rltorch.settings import validate
-from rltorch.training.builders import EnvInfo, build_network_input
-
-
-def optimizer_step(optimizer, loss: torch.Tensor, parameters: list[torch.Tensor], grad_clip) -> torch.Tensor:
-    """zero_grad, backward, clip the global gradient norm (``grad_clip``; None: no clipping), step."""
-    optimizer.zero_grad(set_to_none=True)
-    loss.backward()
-    if grad_clip is not None:
-        norm = torch.nn.utils.clip_grad_norm_(parameters, float(grad_clip))
-    else:
-        grads = [p.grad.norm() for p in parameters if p.grad is not None]
-        norm = torch.linalg.vector_norm(torch.stack(grads)) if grads else torch.zeros(())
-    optimizer.step()
-    return norm.detach()
 
 
 class Algorithm(nn.Module):

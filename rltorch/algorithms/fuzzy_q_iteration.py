@@ -20,10 +20,10 @@ from torchrl.modules import QValueModule
 
 from rltorch.algorithms.approx_q import greedy_value_and_action
 from rltorch.algorithms.base import Algorithm
+from rltorch.algorithms.networks import build_q_network
 from rltorch.choices import DTYPES
 from rltorch.errors import ConfigError, check_choice
 from rltorch.planning.fuzzy import fuzzy_backup
-from rltorch.training.builders import build_q_network
 
 
 class FuzzyQIteration(Algorithm):

@@ -16,8 +16,8 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType
 
 from rltorch import compat
+from rltorch.envs.build import build_env
 from rltorch.errors import ConfigError
-from rltorch.training.builders import build_env
 
 
 def build_collector(cfg, parts, *, random_frames: int):

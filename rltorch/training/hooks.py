@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 import time
 
+from rltorch.algorithms.networks import parameter_norm
 from rltorch.errors import ConfigError
-from rltorch.training.builders import parameter_norm
 from rltorch.training.evaluation import EvalResult, evaluate
 from rltorch.training.media import rendered_episode, surface_figure, trajectory_image
 from rltorch.training.state import best_eval

@@ -7,7 +7,8 @@ import torch
 from omegaconf import open_dict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from rltorch.training.builders import VIDEO_SIZE, build_env
+from rltorch.envs.build import build_env
+from rltorch.envs.spec import VIDEO_SIZE
 
 
 def surface_figure(parts, *, title: str | None = None, device: str = "cpu", points: int = 61):

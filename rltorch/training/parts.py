@@ -9,7 +9,8 @@ from torchrl.envs import TransformedEnv
 
 from rltorch.algorithms import algorithm_class
 from rltorch.algorithms.base import Algorithm
-from rltorch.training.builders import EnvInfo, build_env, env_info
+from rltorch.envs.build import build_env, env_info
+from rltorch.envs.spec import EnvInfo
 
 
 @dataclass

@@ -6,7 +6,7 @@ it) or, for online learners, are learned from once. A planner (``collects = Fals
 collector: each step is one ``update`` (a sweep of its model backup). The algorithm says its step
 unit, its budget and when it is finished; everything periodic is a hook (:mod:`hooks`). The
 trainer knows nothing of the algorithm, the approximator or the env beyond the
-:class:`~rltorch.algorithms.base.Algorithm` contract and :class:`~rltorch.training.builders.EnvInfo`.
+:class:`~rltorch.algorithms.base.Algorithm` contract and :class:`~rltorch.envs.spec.EnvInfo`.
 """
 
 from __future__ import annotations

@@ -1,16 +1,14 @@
-"""Builders from config: one function per concept (env, feature map, heads, optimizers, replay).
+"""The networks an algorithm is made of, from config: linear heads on any approximator's features.
 
-An algorithm (``rltorch.algorithms``) asks for what it needs: an env whose action is an index
-(``discrete=True``; continuous envs get an :class:`ActionGrid`) or a continuous vector, and
-networks that are linear heads on any approximator's features: Q(x, .) (:func:`build_q_network`),
-V(x) (:func:`build_state_value`), Q(x, u) on [state, action] (:func:`build_state_action_value`)
-and the policy h(x) (:func:`build_actor`). No builder knows which approximator it wraps; unknown
-names raise :class:`~rltorch.errors.ConfigError` listing the known ones.
+Q(x, .) (:func:`build_q_network`), V(x) (:func:`build_state_value`), Q(x, u) on [state, action]
+(:func:`build_state_action_value`) and the policy h(x) (:func:`build_actor`), read through the
+:class:`NetworkInput` z = norm([observation, goal]) where the env is goal-conditioned or the inputs
+are normalised. No builder knows which approximator it wraps; unknown names raise
+:class:`~rltorch.errors.ConfigError` listing the known ones.
 """
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -19,11 +17,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
-from torchrl.data import Bounded, HERReplayBuffer, LazyTensorStorage, RandomSampler, ReplayBuffer
-from torchrl.envs import DoubleToFloat, StepCounter, TransformedEnv
 
 from rltorch.approximators import (
-    ActionGrid,
     FeatureMap,
     FuzzyGrid,
     LinearPolicy,
@@ -37,11 +32,9 @@ from rltorch.approximators import (
     TileCoding,
 )
 from rltorch.approximators.normalizer import RunningNorm
-from rltorch.choices import AVERAGING_OUTPUTS, HER_STRATEGIES, OPTIMIZERS, SAMPLERS
-from rltorch.envs import ENVIRONMENTS, FETCH_TASKS, envs_declaring, make_env
-from rltorch.envs.spec import ACHIEVED_GOAL, DESIRED_GOAL, EnvInfo, describe_env
-from rltorch.envs.spec import VIDEO_SIZE as VIDEO_SIZE
-from rltorch.envs.spec import StateSpace as StateSpace
+from rltorch.choices import AVERAGING_OUTPUTS
+from rltorch.envs import envs_declaring
+from rltorch.envs.spec import ACHIEVED_GOAL, DESIRED_GOAL, EnvInfo
 from rltorch.errors import ConfigError, check_choice, check_positive
 
 
@@ -55,121 +48,6 @@ class ScaleToUnitBox(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return (x.to(self.low.dtype) - self.low) * self.scale - 1.0
-
-
-DEFAULT_MAX_STEPS = 1000
-
-
-def _accepts(factory, name: str) -> bool:
-    try:
-        return name in inspect.signature(factory).parameters
-    except (TypeError, ValueError):
-        return False
-
-
-def build_env(
-    cfg_env,
-    *,
-    num_envs: int | None = None,
-    seed: int | None = None,
-    device: str = "cpu",
-    discrete: bool = True,
-    algorithm: str = "approx_q",
-    kwargs_override: dict | None = None,
-) -> TransformedEnv:
-    """The env of ``cfg.env`` with ``num_envs`` copies (``kwargs_override``: constructor arguments
-    over ``env.kwargs``, as ``eval.env_kwargs`` gives the evaluation env).
-
-    ``discrete=True``: the action is an index (a continuous action space becomes a grid of
-    ``env.num_actions`` values per dimension); ``discrete=False``: the env's own continuous
-    action, and an env without one is a ConfigError naming ``algorithm``.
-    """
-    if cfg_env.name not in ENVIRONMENTS:
-        raise ConfigError(f"env.name={cfg_env.name!r} is unknown; available: {sorted(ENVIRONMENTS)}")
-    num_envs = int(cfg_env.num_envs if num_envs is None else num_envs)
-    if num_envs < 1:
-        raise ConfigError(f"env.num_envs must be >= 1, got {num_envs}")
-    factory = ENVIRONMENTS[cfg_env.name]
-    kwargs = {**(cfg_env.kwargs or {}), **(kwargs_override or {})}
-    source = "env.kwargs + eval.env_kwargs" if kwargs_override else "env.kwargs"
-    step_limit = None
-    if cfg_env.max_steps is not None:
-        if _accepts(factory, "max_steps"):
-            kwargs["max_steps"] = int(cfg_env.max_steps)
-        else:
-            step_limit = int(cfg_env.max_steps)
-    try:
-        base = make_env(cfg_env.name, batch_size=num_envs, seed=seed, **kwargs)
-    except TypeError as error:
-        raise ConfigError(f"{source}={kwargs} do not fit env {cfg_env.name!r}: {error}") from None
-    except ConfigError as error:
-        if not kwargs_override:
-            raise
-        raise ConfigError(f"the evaluation env ({source}): {error}") from None
-    env = TransformedEnv(base)
-    if (
-        any(spec.dtype == torch.float64 for spec in base.full_observation_spec.values(True, True))
-        or base.full_reward_spec["reward"].dtype == torch.float64
-    ):
-        env.append_transform(DoubleToFloat())
-    if step_limit is not None:
-        env.append_transform(StepCounter(max_steps=step_limit))
-    action_spec = base.full_action_spec_unbatched["action"]
-    continuous = isinstance(action_spec, Bounded) and action_spec.dtype.is_floating_point
-    if not discrete and not continuous:
-        raise ConfigError(
-            f"algo={algorithm!r} needs a continuous (bounded) action space; env {cfg_env.name!r} has "
-            f"discrete actions ({type(action_spec).__name__}): use algo=approx_q, or a continuous env "
-            f"(pendulum, gym_pendulum, dc_motor_pendulum, cartpole, the Fetch tasks)"
-        )
-    if discrete and continuous:
-        env.append_transform(ActionGrid(cfg_env.num_actions))
-    return env.to(device)
-
-
-def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
-    """Reads the specs of a built env (see :func:`build_env`) and the capabilities its base env
-    declares (:func:`~rltorch.envs.spec.describe_env`)."""
-    grid = next((t for t in env.transform if isinstance(t, ActionGrid)), None)
-    action_spec = env.full_action_spec_unbatched["action"]
-    base_action = env.base_env.full_action_spec_unbatched["action"]
-    continuous = isinstance(base_action, Bounded) and base_action.dtype.is_floating_point
-    discrete = grid is not None or not continuous
-    num_actions = 0
-    if discrete:
-        num_actions = grid.num_actions if grid is not None else int(action_spec.space.n)
-    action_low = base_action.space.low.float().reshape(-1) if continuous else None
-    action_high = base_action.space.high.float().reshape(-1) if continuous else None
-    obs_spec = env.full_observation_spec_unbatched["observation"]
-    low = high = None
-    if isinstance(obs_spec, Bounded):
-        low, high = obs_spec.space.low.float(), obs_spec.space.high.float()
-    observation_keys = env.full_observation_spec_unbatched.keys()
-    capabilities = describe_env(env.base_env)
-    goals = capabilities.goals
-    max_steps = cfg_env.max_steps or capabilities.episode_steps
-    return EnvInfo(
-        name=cfg_env.name,
-        num_actions=num_actions,
-        observation_dim=obs_spec.shape[-1] if obs_spec.shape else 1,
-        observation_low=low,
-        observation_high=high,
-        action_values=None if grid is None else grid.grid.clone(),
-        state=capabilities.state,
-        num_states=None if capabilities.mdp is None else capabilities.mdp.num_states,
-        max_steps=int(max_steps or DEFAULT_MAX_STEPS),
-        action_low=action_low,
-        action_high=action_high,
-        discrete=discrete,
-        goal_dim=0 if goals is None else goals.dim,
-        goal_reward=None if goals is None else goals.reward,
-        has_success="is_success" in observation_keys,
-        model=capabilities.model,
-        dt=capabilities.dt,
-        physical_state_names=capabilities.physical_state_names,
-        can_snapshot=capabilities.can_snapshot,
-        can_render=capabilities.can_render,
-    )
 
 
 NETWORK_INPUT = "network_input"
@@ -517,109 +395,6 @@ def build_actor(
         features, info.action_low, info.action_high, squash=squash, odd=odd, **head_init(cfg_approximator)
     )
     return TensorModule(head, in_keys=[in_key], out_keys=["action"])
-
-
-def make_optimizer(name: str, parameters, lr: float, key: str = "algo.optimizer") -> torch.optim.Optimizer:
-    """Adam, or plain SGD (the decks' gradient step), at learning rate ``lr``; the multi-tensor
-    (``foreach``) kernels, bit-identical to the per-parameter loop and a quarter faster on CPU
-    (0.61 -> 0.47 ms per Adam step of a 3 x 256 MLP, one thread)."""
-    check_choice(name, key, OPTIMIZERS)
-    parameters = list(parameters)
-    optimizer = torch.optim.Adam if name == "adam" else torch.optim.SGD
-    return optimizer(parameters, lr=lr, foreach=True)
-
-
-class HeadTrunkOptimizer:
-    """Two optimizers stepped as one: one for the head theta, one for the trunk (``algo.head_*``).
-
-    The averaging rule needs plain SGD on the head (Adam's per-coordinate scaling breaks the
-    convex-combination step theta <- theta + alpha w (y - theta)), while the trunk trains best with
-    Adam. Exposes the ``Optimizer`` methods the loop and checkpoints use.
-    """
-
-    def __init__(self, head: torch.optim.Optimizer, trunk: torch.optim.Optimizer | None):
-        self.optimizers = [head] if trunk is None else [head, trunk]
-
-    @property
-    def param_groups(self) -> list[dict]:
-        return [group for optimizer in self.optimizers for group in optimizer.param_groups]
-
-    def zero_grad(self, set_to_none: bool = True) -> None:
-        for optimizer in self.optimizers:
-            optimizer.zero_grad(set_to_none=set_to_none)
-
-    def step(self) -> None:
-        for optimizer in self.optimizers:
-            optimizer.step()
-
-    def state_dict(self) -> dict:
-        return {"optimizers": [optimizer.state_dict() for optimizer in self.optimizers]}
-
-    def load_state_dict(self, state: dict) -> None:
-        for optimizer, optimizer_state in zip(self.optimizers, state["optimizers"], strict=True):
-            optimizer.load_state_dict(optimizer_state)
-
-
-def build_replay_buffer(
-    cfg_algo, device: str = "cpu", info: EnvInfo | None = None, steps_per_env: int | None = None
-) -> ReplayBuffer:
-    """Uniform experience replay (deck 000 slide 44): ``buffer_size`` transitions, ``batch_size`` per sample.
-
-    With ``algo.her.enabled``: TorchRL's ``HERReplayBuffer`` (Andrychowicz et al. 2017). A share
-    ``her.ratio`` of each minibatch gets the goal g' = achieved_goal of a later step of the same
-    episode (``future``: x'_{t'} with t' in t..T-1, i.e. achieved goals of steps t+1..T, as in
-    the HER baselines), its reward recomputed as r(achieved', g') by the env's own reward
-    function. Episodes are found from ``("next", "done")`` in the 1-D storage, so every collector
-    batch must hold whole episodes per env copy (``steps_per_env`` a multiple of the episode
-    length) and the capacity must be a multiple of it (no episode split at the wrap).
-    """
-    sampler = cfg_algo.get("sampler", "uniform")
-    check_choice(sampler, "algo.sampler", SAMPLERS)
-    if sampler == "prioritized":
-        raise ConfigError(
-            "algo.sampler='prioritized' is unavailable: TorchRL's PrioritizedSampler needs its compiled "
-            "extension, which does not load on this torch build; use algo.sampler=uniform"
-        )
-    if int(cfg_algo.buffer_size) < int(cfg_algo.batch_size) or int(cfg_algo.batch_size) < 1:
-        raise ConfigError(
-            f"algo.buffer_size ({cfg_algo.buffer_size}) must be >= algo.batch_size ({cfg_algo.batch_size}) >= 1"
-        )
-    storage = LazyTensorStorage(int(cfg_algo.buffer_size), device=device)
-    her = cfg_algo.get("her")
-    if her is None or not her.enabled:
-        return ReplayBuffer(storage=storage, sampler=RandomSampler(), batch_size=int(cfg_algo.batch_size))
-    if info is None or not info.goal_dim or info.goal_reward is None:
-        name = "this env" if info is None else f"env {info.name!r}"
-        raise ConfigError(
-            f"algo.her.enabled=true needs a goal-conditioned env (desired_goal, achieved_goal and a reward "
-            f"function of them); {name} has none: use a Fetch env ({sorted(FETCH_TASKS)}) or algo.her.enabled=false"
-        )
-    check_choice(her.strategy, "algo.her.strategy", HER_STRATEGIES)
-    episode = int(info.max_steps)
-    if steps_per_env is not None and steps_per_env % episode:
-        raise ConfigError(
-            f"algo.her.enabled=true needs whole episodes in every collector batch: algo.frames_per_batch / "
-            f"env.num_envs = {steps_per_env} must be a multiple of the episode length {episode}"
-        )
-    if int(cfg_algo.buffer_size) % episode:
-        raise ConfigError(
-            f"algo.buffer_size ({cfg_algo.buffer_size}) must be a multiple of the episode length {episode} "
-            "with algo.her.enabled=true (an episode must not wrap around the buffer's end)"
-        )
-    reward, scale = info.goal_reward, float(cfg_algo.reward_scale)
-
-    def relabelled_reward(data: TensorDictBase) -> torch.Tensor:
-        return reward(data.get(("next", ACHIEVED_GOAL)), data.get(DESIRED_GOAL)) * scale
-
-    return HERReplayBuffer(
-        relabelled_reward,
-        her_ratio=float(her.ratio),
-        strategy=her.strategy,
-        goal_key=DESIRED_GOAL,
-        achieved_goal_key=("next", ACHIEVED_GOAL),
-        storage=storage,
-        batch_size=int(cfg_algo.batch_size),
-    )
 
 
 def parameter_norm(module: nn.Module) -> float:
