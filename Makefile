@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train test lint reproduce bench bench-envs bench-learning bench-actor-critic clean
+.PHONY: setup train test test-fast lint reproduce bench bench-envs bench-learning bench-actor-critic clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -17,8 +17,13 @@ setup: $(STAMP)
 train: $(STAMP)
 	$(PY) scripts/train.py $(ARGS)
 
+# the whole suite on every core (pytest-xdist); the 20 slowest tests are printed
 test: $(STAMP)
-	$(PY) -m pytest tests $(ARGS)
+	$(PY) -m pytest tests -n auto $(ARGS)
+
+# everything not marked slow: about a minute
+test-fast: $(STAMP)
+	$(PY) -m pytest tests -n auto -m "not slow" $(ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

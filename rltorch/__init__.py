@@ -2,10 +2,10 @@
 
 Layers, bottom to top; a module imports only from its own package and from packages of lower
 layers (``tests/test_layers.py`` walks every import, lazy ones included), and nothing outside
-``rltorch.training`` and ``rltorch.report`` loads Hydra or OmegaConf:
+``rltorch.training``, ``rltorch.report`` and ``rltorch.cli`` loads Hydra or OmegaConf:
 
-1. ``errors``, ``choices``, ``compat``, ``plots``: one error type, the allowed values, the
-   TorchRL privates we touch, figures
+1. ``errors``, ``choices``, ``compat``, ``plots``, ``conf``: one error type, the allowed values, the
+   TorchRL privates we touch, figures, the Hydra configs (YAML)
 2. ``settings`` (declared config fields), ``mdp`` (finite MDPs)
 3. ``control``: PID
 4. ``approximators`` (feature maps, heads, the action grid), ``exploration`` (schedules, policies)
@@ -16,12 +16,13 @@ layers (``tests/test_layers.py`` walks every import, lazy ones included), and no
 9. ``algorithms``: the registry, the contract, one module per algorithm, their networks and buffers
 10. ``training``: the Hydra app (config, trainer, hooks, collectors, checkpoints)
 11. ``report``: reports over run directories
+12. ``cli``: the console commands ``rltorch-train`` and ``rltorch-report``
 """
 
 __version__ = "0.1.0"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "choices", "compat", "plots"),
+    ("errors", "choices", "compat", "plots", "conf"),
     ("settings", "mdp"),
     ("control",),
     ("approximators", "exploration"),
@@ -32,4 +33,5 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("algorithms",),
     ("training",),
     ("report",),
+    ("cli",),
 )

@@ -1,83 +1,11 @@
-"""The training app: ``python scripts/train.py [group=option ...] [key=value ...]``.
+"""The training app from a checkout: ``python scripts/train.py [group=option ...] [key=value ...]``,
+the same command as the installed ``rltorch-train`` (:mod:`rltorch.cli`)."""
 
-See ``--help`` for the groups and examples, ``rltorch/training/config.py`` for every key.
-``--help``, ``--cfg job`` and composition errors answer before torch is imported. Resume a
-killed run in its own directory with ``resume=<run_dir>`` (its saved config is used; plain
-``key=value`` overrides on top, e.g. ``train.total_steps``, are applied).
-"""
-
-from __future__ import annotations
-
-import logging
-import shutil
 import sys
 from pathlib import Path
 
-import hydra
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
-
-from rltorch.errors import ConfigError
-from rltorch.training import register_configs, register_resolvers
-
-register_configs()
-register_resolvers()
-log = logging.getLogger("rltorch.train")
-
-GROUPS = ("env", "algo", "approximator", "actor", "logger", "experiment")
-
-
-def resumed_config(cfg: DictConfig) -> DictConfig:
-    """The run directory's own config, with this command's plain key overrides on top."""
-    from rltorch.training import load_run_config
-
-    saved = load_run_config(cfg.resume)
-    overrides = [o for o in HydraConfig.get().overrides.task if not o.startswith("resume=")]
-    groups = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") in GROUPS]
-    if groups:
-        raise ConfigError(f"resume cannot change config groups ({groups}); start a new run instead")
-    try:
-        for override in overrides:
-            key, _, value = override.partition("=")
-            OmegaConf.update(saved, key.lstrip("+"), OmegaConf.create({"v": value}).v if value else None)
-    except OmegaConfBaseException as error:
-        raise ConfigError(f"resume override {override!r}: {str(error).splitlines()[0]}") from None
-    saved.resume = cfg.resume
-    return saved
-
-
-def only_hydra_files(run_dir) -> bool:
-    """True when Hydra's own files (``.hydra/``, the job log) are all the directory holds."""
-    path = Path(run_dir)
-    return path.is_dir() and all(p.name in (".hydra", "train.log") for p in path.iterdir())
-
-
-@hydra.main(version_base="1.3", config_path="../conf", config_name="config")
-def main(cfg: DictConfig) -> dict:
-    run_dir = HydraConfig.get().runtime.output_dir
-    from rltorch.training import train  # torch and TorchRL load here, after composition
-
-    fresh = not cfg.resume and only_hydra_files(run_dir)
-    try:
-        if cfg.resume:
-            cfg = resumed_config(cfg)
-        summary = train(cfg, run_dir, resume=bool(cfg.resume))
-    except ConfigError as error:
-        if fresh and only_hydra_files(run_dir):
-            shutil.rmtree(run_dir, ignore_errors=True)  # a bad input leaves no half-made run directory
-        print(f"error: {error}", file=sys.stderr, flush=True)
-        raise SystemExit(2) from None
-    evaluation = summary["eval"]
-    status = "DIVERGED" if summary["diverged"] else "done"
-    print(
-        f"{status}: {summary['env_steps']} env steps, {summary['updates']} updates, "
-        f"{summary['wall_time_s']:.1f} s; eval return {evaluation['return_mean']:.2f} "
-        f"+- {evaluation['return_std']:.2f} over {evaluation['episodes']} episodes"
-    )
-    print(f"run directory: {summary['run_dir']}", flush=True)
-    return summary
-
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from rltorch.cli import train  # noqa: E402
 
 if __name__ == "__main__":
-    main()
+    train()

@@ -119,6 +119,7 @@ def chain_loss(critic_update: str, gamma: float) -> ActorCriticLoss:
     return ActorCriticLoss(actor, critic, gamma=gamma, critic_update=critic_update)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("critic_update", ["standard", "averaging"])
 def test_td0_critic_converges_to_the_exact_value_of_the_evaluated_policy(critic_update):
     """A 5-state chain under a fixed stochastic policy: right w.p. 0.7, left w.p. 0.3, reward 1 on
@@ -277,6 +278,7 @@ def test_replay_form_matches_a_hand_computation_on_a_tiny_batch():
     assert not torch.equal(actor_head.theta.detach().squeeze(-1), v)  # the acting actor is the trained one
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "overrides",
     [
@@ -380,6 +382,7 @@ def test_an_algorithm_key_of_another_algorithm_fails_at_composition():
     assert "actor_critic" in str(unknown.value)
 
 
+@pytest.mark.slow
 def test_actor_critic_tensorboard_tags_and_critic_actor_surfaces(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -555,6 +558,7 @@ def test_foreach_soft_update_equals_torchrl_soft_update():
     assert build_loss is not None
 
 
+@pytest.mark.slow
 def test_short_batched_cacla_run_on_the_torch_pendulum_beats_a_random_policy_by_far(tmp_path):
     """The preset (15 x 15 fuzzy actor and critic, 1024 copies): a random policy scores about -1,300;
     within 0.5M env steps (a few seconds) the greedy actor gets past -400."""

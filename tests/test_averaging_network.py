@@ -38,6 +38,7 @@ AVERAGING_TRUNKS = {
 }
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(
     states=st.integers(2, 6),

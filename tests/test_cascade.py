@@ -132,6 +132,7 @@ def test_set_state_reset_and_reward():
     assert nxt["terminated"].item() and nxt["reward"].item() < -100
 
 
+@pytest.mark.slow
 def test_short_actor_critic_run_beats_a_random_policy(tmp_path):
     cfg = compose_config(
         [
@@ -159,6 +160,7 @@ def test_short_actor_critic_run_beats_a_random_policy(tmp_path):
     assert summary["train_wall_time_s"] < 30
 
 
+@pytest.mark.slow
 def test_compose_config_trains_checkpoints_and_resumes(tmp_path):
     small = [
         "experiment=cartpole_cascade",

@@ -23,6 +23,8 @@ DETERMINISTIC = [
 ]
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_async_worker_acts_with_the_learners_latest_weights_and_statistics():
     cfg = compose_config([*DETERMINISTIC, "collector.backend=async"])
     parts = build_parts(cfg, env_seed=0)
@@ -50,6 +52,8 @@ def test_async_worker_acts_with_the_learners_latest_weights_and_statistics():
         parts.env.close()
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_async_run_trains_and_resumes(tmp_path):
     overrides = ["logger=quiet", "experiment=smoke", "algo=actor_critic_replay", "collector.backend=async"]
     overrides += ["train.total_steps=512", "eval.every=256", "checkpoint.every=256"]
@@ -90,6 +94,8 @@ def local_ray():
     ray.shutdown()
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 @pytest.mark.timeout(300)
 def test_ray_collects_whole_fetch_episodes_and_syncs_weights(local_ray):
     cfg = compose_config(
@@ -127,6 +133,8 @@ def test_ray_collects_whole_fetch_episodes_and_syncs_weights(local_ray):
         parts.env.close()
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 @pytest.mark.timeout(300)
 def test_ray_run_trains(local_ray, tmp_path):
     overrides = ["logger=quiet", "experiment=fetch_reach", "collector.backend=ray", "collector.num_workers=2"]
@@ -164,6 +172,8 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_a_process_ends_after_shutdown_collector(tmp_path):
     """TorchRL's ``shutdown`` leaves the weight-sync schemes to ``__del__``, which at interpreter
     exit blocks on a queue thread: the process never ends. ``shutdown_collector`` stops them."""

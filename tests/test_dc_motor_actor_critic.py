@@ -5,6 +5,8 @@ is scripts/bench_dc_motor_actor_critic.py."""
 
 from __future__ import annotations
 
+import pytest
+
 from rltorch.training import compose_config, train
 from rltorch.training.evaluation import evaluate
 from rltorch.training.parts import build_parts
@@ -27,6 +29,7 @@ def test_preset_composes():
     assert cfg.eval.keep_best and list(cfg.eval.env_kwargs.start_spread) == [0.2, 1.0]
 
 
+@pytest.mark.slow
 def test_short_run_beats_zero_policy(tmp_path):
     cfg = compose_config([*PRESET, *SHORT])
     parts = build_parts(cfg, env_seed=int(cfg.seed))

@@ -18,6 +18,8 @@ from rltorch.errors import ConfigError
 from rltorch.training import compose_config, train
 from rltorch.training.state import restore
 
+pytestmark = pytest.mark.mujoco
+
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::UserWarning")
 
 REACH = ["logger=quiet", "experiment=fetch_reach"]
@@ -193,6 +195,7 @@ def test_running_norm_matches_numpy_and_clips():
     assert torch.equal(restored(torch.cat(chunks)), norm(torch.cat(chunks)))
 
 
+@pytest.mark.slow
 def test_checkpoint_restores_normaliser_and_her_buffer(tmp_path):
     cfg = compose_config(
         [*REACH, *SMALL, "train.total_steps=300", "eval.every=0", "eval.episodes=2", "checkpoint.every=100"]
@@ -223,6 +226,7 @@ def test_checkpoint_restores_normaliser_and_her_buffer(tmp_path):
     again.env.close()
 
 
+@pytest.mark.slow
 def test_killed_fetch_run_resumes(tmp_path):
     overrides = [
         *REACH,
@@ -267,6 +271,7 @@ def test_a_fetch_snapshot_continues_every_copy_exactly():
     copy.close()
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_short_fetch_reach_run_beats_random(tmp_path):
     """DDPG + HER on FetchReach-v4 for 2,000 steps, judged on 20 goals of a seed neither training
@@ -288,6 +293,7 @@ def test_short_fetch_reach_run_beats_random(tmp_path):
     assert random.success_rate <= 0.3
 
 
+@pytest.mark.slow
 def test_tensorboard_has_success_rate_and_a_video(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -307,6 +313,7 @@ def test_tensorboard_has_success_rate_and_a_video(tmp_path):
         assert video.width >= 240 and video.height >= 240
 
 
+@pytest.mark.slow
 def test_bad_inputs_name_the_key():
     with pytest.raises(ConfigError, match="fetch_reachh.*available.*fetch_reach"):
         build_env(compose_config([*REACH, "env.name=fetch_reachh"]).env, discrete=False)

@@ -195,6 +195,7 @@ PLANNER_BASE = ["experiment=pendulum_fuzzy_q_iteration", "logger.progress=false"
 PLANNER = [*PLANNER_BASE, "approximator.num_points=[11,11]", "eval.episodes=8"]
 
 
+@pytest.mark.slow
 def test_the_planner_run_computes_the_planning_apis_fixed_point_and_logs_like_any_run(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -234,6 +235,7 @@ def evaluate_zero_torque(cfg) -> float:
     return result.return_mean
 
 
+@pytest.mark.slow
 def test_a_killed_planner_run_resumes_to_the_same_fixed_point(tmp_path, monkeypatch):
     from rltorch.training import compose_config, train, trainer
 

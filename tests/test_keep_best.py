@@ -20,6 +20,7 @@ def greedy_return(parts, cfg) -> float:
     ).return_mean
 
 
+@pytest.mark.slow
 def test_best_pt_holds_the_policy_of_the_best_evaluation(tmp_path):
     cfg = compose_config([*SMOKE, "eval.keep_best=true"])
     summary = train(cfg, tmp_path / "run")
@@ -37,6 +38,7 @@ def test_best_pt_holds_the_policy_of_the_best_evaluation(tmp_path):
     assert greedy_return(final_parts, final_cfg) == pytest.approx(returns[-1], abs=1e-4)
 
 
+@pytest.mark.slow
 def test_without_keep_best_there_is_no_best_policy(tmp_path):
     summary = train(compose_config(SMOKE), tmp_path / "run")
     assert summary["best"] is None and not (tmp_path / "run" / "checkpoints" / "best.pt").exists()

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import rltorch
 
 PACKAGE = Path(rltorch.__file__).parent
@@ -58,9 +60,13 @@ def test_no_module_imports_from_a_package_above_it():
     assert not upward, "imports that do not point down:\n" + "\n".join(upward)
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_nothing_below_the_training_app_loads_hydra_or_omegaconf():
     below = [
-        name for name, _ in _modules() if name != "rltorch" and _part(name) not in ("training", "report")
+        name
+        for name, _ in _modules()
+        if name != "rltorch" and _part(name) not in ("training", "report", "cli")
     ]
     script = (
         "import importlib, sys\n"

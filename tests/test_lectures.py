@@ -18,6 +18,7 @@ def test_q_iteration_gives_the_optimal_cleaning_robot_q_table():
     assert bool(result.converged)
 
 
+@pytest.mark.slow
 def test_q_learning_learns_the_optimal_policy_and_q_star():
     result = lectures.cleaning_robot_learning("q_learning", num_steps=3000, learners=32)
     q = result.q_table(torch.arange(6))
@@ -27,6 +28,7 @@ def test_q_learning_learns_the_optimal_policy_and_q_star():
     assert (result.episodes > 100).all()
 
 
+@pytest.mark.slow
 def test_sarsa_learns_the_optimal_greedy_policy_and_an_on_policy_q():
     """SARSA with constant eps = 0.3 learns the value of exploring, not Q*.
 
@@ -53,6 +55,7 @@ def test_averaging_bias_example_standard_two_averaging_five_thirds():
     assert fixed_point == pytest.approx(0.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gamma, h", [(0.9, 10.0), (0.9, 2.5), (0.6, 10.0), (0.8, 10.0), (1.0, 3.0)])
 def test_divergence_far_from_the_threshold(gamma, h):
     rows = lectures.divergence_experiment(gammas=(gamma,), hs=(h,), runs=32, num_steps=3000)
@@ -82,6 +85,7 @@ def test_divergence_threshold_formula():
     assert exact(0.5, 0.2) == float("inf")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gamma, alpha", [(0.9, 0.2), (1.0, 0.2), (0.9, 0.5)])
 def test_divergence_on_both_sides_of_the_exact_threshold(gamma, alpha):
     """2 % below h* log theta decays in the mean over runs, 2 % above it grows, at the exact rate.
@@ -98,6 +102,7 @@ def test_divergence_on_both_sides_of_the_exact_threshold(gamma, alpha):
         assert rate["hit_bound"] == 0.0
 
 
+@pytest.mark.slow
 def test_maze_discount_sweep_matches_the_deck():
     gammas = torch.tensor([0.0, 0.3, 0.6, 0.8, 1.0])
     sweep = lectures.maze_discount_sweep(gammas, max_iterations=6000)
@@ -128,6 +133,7 @@ def test_wall_maze_greedy_policies_reach_the_goal():
         assert int(steps["optimal"]) <= int(steps[update][0]) <= 1000 * starts
 
 
+@pytest.mark.slow
 def test_planners_run_in_float64_below_float32_resolution():
     optimum = q_iteration(cleaning_robot_mdp(), 0.5, dtype=torch.float64)
     assert optimum.q.dtype == torch.float64

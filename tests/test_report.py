@@ -45,6 +45,7 @@ def runs(tmp_path_factory):
     return root, summaries
 
 
+@pytest.mark.slow
 def test_groups_by_config_without_the_seed(runs):
     root, _ = runs
     records = [load_run_record(path, ("eval/return_mean",)) for path in find_runs([root])]
@@ -53,6 +54,7 @@ def test_groups_by_config_without_the_seed(runs):
     assert [r.seed for r in groups["algo.lr=0.002"]] == [0, 1, 2]
 
 
+@pytest.mark.slow
 def test_iqm_and_curves(runs, tmp_path):
     root, summaries = runs
     text = report([root], tmp_path / "out", ("eval/return_mean",), reps=300)
@@ -75,6 +77,8 @@ def test_iqm_and_curves(runs, tmp_path):
     assert seconds is not None and (np.diff(seconds.x) > 0).all()
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_cli_and_bad_paths(runs, tmp_path):
     root, _ = runs
     done = subprocess.run(

@@ -70,6 +70,7 @@ def one_thread():
     torch.set_num_threads(threads)
 
 
+@pytest.mark.slow
 def test_default_pendulum_learns_well_above_random(tmp_path):
     """The main job's algorithm: the greedy return climbs from about -1300 (random) past -300 in ~10 s."""
     cfg = compose_config(
@@ -86,6 +87,7 @@ def test_default_pendulum_learns_well_above_random(tmp_path):
     assert not summary["diverged"]
 
 
+@pytest.mark.slow
 def test_summary_and_run_directory(tmp_path):
     cfg = compose_config(["experiment=smoke", "logger.progress=false"])
     summary = train(cfg, tmp_path / "run")
@@ -113,6 +115,7 @@ def test_summary_and_run_directory(tmp_path):
         train(cfg, run_dir)
 
 
+@pytest.mark.slow
 def test_tensorboard_tags(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -154,6 +157,7 @@ def test_a_grid_covers_the_configured_state_box():
     assert default.module.features.base.high.tolist() == pytest.approx([math.pi, 8.0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "overrides",
     [
@@ -306,6 +310,8 @@ def sigkill_after_first_checkpoint(args: list[str], run_dir: Path, *, wait: floa
     return int(torch.load(latest, weights_only=True)["counters"]["env_steps"])
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 @pytest.mark.parametrize(
     "algo, updates",
     [
@@ -341,6 +347,7 @@ def test_sigkill_mid_run_then_resume_finishes_the_same_run(tmp_path, algo, updat
     assert_same_parameters(summary["final_checkpoint"], reference["final_checkpoint"])
 
 
+@pytest.mark.slow
 def test_divergence_stops_cleanly_with_diverged_true(tmp_path):
     run_dir = tmp_path / "diverged"
     result = run_script(
@@ -355,6 +362,8 @@ def test_divergence_stops_cleanly_with_diverged_true(tmp_path):
     assert last_line(result.stdout) == f"run directory: {run_dir}"
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_cli_bad_key_is_one_hydra_error_and_help_lists_groups():
     result = run_script("algo.learning_rate=0.1")
     assert result.returncode != 0
@@ -375,6 +384,8 @@ def test_submitit_slurm_launcher_config_composes():
     assert "JoblibLauncher" in default.hydra.launcher._target_
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_joblib_multirun_two_seeds(tmp_path):
     sweep = tmp_path / "sweep"
     result = run_script(
@@ -393,6 +404,8 @@ def test_joblib_multirun_two_seeds(tmp_path):
     assert summaries[0]["eval"]["return_mean"] != summaries[1]["eval"]["return_mean"]
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 @pytest.mark.parametrize(
     "args, expected",
     [
@@ -463,6 +476,7 @@ KILL_MOMENTS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "overrides",
     [
@@ -520,6 +534,7 @@ def test_a_run_killed_at_any_moment_resumes_to_the_values_of_an_uninterrupted_on
         assert_same_parameters(summary["final_checkpoint"], reference["final_checkpoint"])
 
 
+@pytest.mark.slow
 def test_resume_after_the_final_checkpoint_adds_nothing(tmp_path):
     cfg = compose_config(["experiment=smoke", "logger.progress=false", "train.total_steps=1024"])
     first = train(cfg, tmp_path / "run")
@@ -701,6 +716,8 @@ def test_resume_of_a_missing_or_foreign_directory_is_refused(tmp_path):
         train(cfg, tmp_path / "other", resume=True)
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 @pytest.mark.parametrize("override", ["env.num_envs=0", "algo.lr=inf", "train.device=banana"])
 def test_cli_bad_value_is_one_line_and_a_nonzero_exit(tmp_path, override):
     result = run_script(*QUIET, override, f"hydra.run.dir={tmp_path / 'run'}")
@@ -711,6 +728,8 @@ def test_cli_bad_value_is_one_line_and_a_nonzero_exit(tmp_path, override):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_one_writer_per_run_directory_and_a_dead_writers_lock_is_taken_over(tmp_path):
     run_dir = tmp_path / "busy"
     args = [*QUIET, "train.total_steps=400000", "checkpoint.every=512", f"hydra.run.dir={run_dir}"]
@@ -770,6 +789,8 @@ DEMOS = {
 }
 
 
+@pytest.mark.slow
+@pytest.mark.subprocess
 @pytest.mark.parametrize("experiment", sorted(DEMOS))
 def test_the_lecture_demos_resume_after_sigkill_to_an_uninterrupted_runs_values(tmp_path, experiment):
     """Deck 000's demos as Hydra experiments: killed with SIGKILL after a checkpoint and resumed,

@@ -2,14 +2,14 @@
 
 One entry per algorithm: ``@algorithm(name, "module:Class")`` on its schema. The registry
 (:data:`ALGORITHMS`) is the only list of algorithms: Hydra's config store (``schema/algo/<name>``,
-extended by ``conf/algo/<name>.yaml``), the saved-config loader and ``algorithm_class`` all read it,
+extended by ``rltorch/conf/algo/<name>.yaml``), the saved-config loader and ``algorithm_class`` all read it,
 and the class module is imported only when a run builds it. Every key declares its range or
 choices (and whether it shapes the saved state) on its own field (:func:`rltorch.settings.setting`);
 the keys algorithms share are declared once, in :class:`AlgorithmConfig`, :class:`LearnerConfig`
 and :class:`ReplayConfig`.
 
 Adding an algorithm: its module (a :class:`~rltorch.algorithms.base.Algorithm`), its schema here,
-and ``conf/algo/<name>.yaml``.
+and ``rltorch/conf/algo/<name>.yaml``.
 """
 
 from __future__ import annotations

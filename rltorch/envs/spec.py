@@ -33,7 +33,7 @@ Capabilities, what they mean and who reads them:
   than its observation shows (the cascade's cart), for trajectory plots.
 
 A new env is one module whose class defines ``capabilities()``, one line in
-``rltorch.envs.ENVIRONMENTS`` and one ``conf/env/<name>.yaml``. An env of a foreign class (TorchRL's
+``rltorch.envs.ENVIRONMENTS`` and one ``rltorch/conf/env/<name>.yaml``. An env of a foreign class (TorchRL's
 ``GymEnv`` for ``gym_pendulum``) gets its ``capabilities`` from the factory that builds it
 (:func:`attach_capabilities`).
 """

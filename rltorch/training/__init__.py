@@ -3,7 +3,7 @@ work), ``collectors``, ``metrics``, ``media``, ``state`` (fingerprint, restore, 
 (lock, atomic writes), ``config`` (typed configs), ``builders``, ``evaluation``, ``logging``.
 
 ``train(cfg, run_dir)`` runs one experiment and returns its summary; ``compose_config`` builds a
-config from ``conf/`` with Hydra's compose API (for notebooks, tests and benchmarks).
+config from ``rltorch/conf/`` with Hydra's compose API (for notebooks, tests and benchmarks).
 
 Importing this package imports no torch: ``train``, ``load_run``, ``load_run_config`` and
 ``surface_figure`` load their modules (and torch, TorchRL) on first use, so ``scripts/train.py --help``
@@ -19,7 +19,7 @@ from omegaconf import OmegaConf
 
 from rltorch.training.config import Config, register_configs
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "conf"
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "conf"  # rltorch/conf, shipped in the package
 _LAZY = {  # name -> the module that defines it (imports torch and TorchRL on first use)
     "train": "rltorch.training.app",
     "load_run": "rltorch.training.state",

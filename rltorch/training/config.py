@@ -1,6 +1,6 @@
 """Typed configs of the training app: every key is declared (and documented) once, on its field.
 
-``register_configs()`` stores the schemas in Hydra's ConfigStore; the YAML files under ``conf/``
+``register_configs()`` stores the schemas in Hydra's ConfigStore; the YAML files under ``rltorch/conf/``
 extend them (``defaults: [/schema/<group>/<name>@_here_]``), so an unknown key, a wrong type or a missing value
 fails at composition with Hydra's one-line error naming the key. ``train()`` accepts any
 OmegaConf node of this shape (a composed Hydra config or ``OmegaConf.structured(Config)``).

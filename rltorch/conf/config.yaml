@@ -21,4 +21,5 @@ hydra:
     subdir: ${hydra.job.num}
   output_subdir: ${rltorch_hydra_subdir:${resume}}
   job:
+    name: train  # the job log is <run_dir>/train.log, whichever command started the run
     chdir: false
