@@ -1,6 +1,6 @@
 """Benchmark: the actor-critics against Stable-Baselines3 on Gymnasium's Pendulum-v1; prints a table.
 
-    python scripts/bench_actor_critic.py [--seeds 0 1 2] [--learners online replay sac ddpg]
+    python scripts/bench_actor_critic.py [--seeds 0 1 2] [--learners online replay rltorch_sac sac ddpg]
 
 Every learner runs in its own process, one after another, single-threaded, so start-up and
 training time are measured side by side on the same machine. Each is evaluated every 1,000 env
@@ -16,10 +16,12 @@ whose mean return is >= -200 (the stopping rule). Reported per run:
 Learners: ``online`` is rltorch's online actor-critic (``experiment=pendulum_actor_critic``,
 trained on the batched torch twin of Pendulum-v1; its stopping evaluation runs on the twin from
 10 fixed start states); ``replay`` its replay form (``experiment=pendulum_actor_critic_replay``,
-DDPG on gymnasium's Pendulum-v1); ``sac`` SB3 SAC (defaults, learning_rate 1e-3); ``ddpg`` SB3 DDPG
-with rl-zoo's Pendulum-v1 settings (gamma 0.98, buffer 2e5, learning_starts 1e4, Gaussian action
-noise 0.1, net [400, 300]). SB3's stopping evaluation uses gymnasium resets with seeds
-10,000-10,009. SB3 needs the ``bench`` extra (``pip install -c constraints.txt -e .[bench]``).
+DDPG on gymnasium's Pendulum-v1); ``rltorch_sac`` rltorch's soft actor-critic
+(``experiment=pendulum_sac``, on gymnasium's Pendulum-v1); ``sac`` SB3 SAC (defaults,
+learning_rate 1e-3); ``ddpg`` SB3 DDPG with rl-zoo's Pendulum-v1 settings (gamma 0.98, buffer
+2e5, learning_starts 1e4, Gaussian action noise 0.1, net [400, 300]). SB3's stopping evaluation
+uses gymnasium resets with seeds 10,000-10,009. SB3 needs the ``bench`` extra (``pip install -c
+constraints.txt -e .[bench]``).
 """
 
 from __future__ import annotations
@@ -47,10 +49,12 @@ JUDGE_SEEDS = range(50_000, 50_020)
 PRESETS = {
     "online": ["experiment=pendulum_actor_critic"],
     "replay": ["experiment=pendulum_actor_critic_replay"],
+    "rltorch_sac": ["experiment=pendulum_sac"],
 }
 NAMES = {
     "online": "rltorch online actor-critic (experiment=pendulum_actor_critic)",
     "replay": "rltorch replay actor-critic, DDPG (experiment=pendulum_actor_critic_replay)",
+    "rltorch_sac": "rltorch SAC, MLP 64 x 64 (experiment=pendulum_sac)",
     "sac": "SB3 SAC (defaults, learning_rate 1e-3)",
     "ddpg": "SB3 DDPG (rl-zoo: gamma 0.98, buffer 2e5, learning_starts 1e4, noise 0.1, [400, 300])",
 }
@@ -196,14 +200,17 @@ def main() -> None:
     )
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument(
-        "--learners", nargs="+", default=["online", "replay", "sac", "ddpg"], choices=list(NAMES)
+        "--learners",
+        nargs="+",
+        default=["online", "replay", "rltorch_sac", "sac", "ddpg"],
+        choices=list(NAMES),
     )
     parser.add_argument("--max-steps", type=int, default=0, help="per-learner cap (0: the learner's default)")
     parser.add_argument("--worker", choices=list(NAMES), help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--result", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    caps = {"online": 6_000_000, "replay": 30_000, "sac": 20_000, "ddpg": 40_000}
+    caps = {"online": 6_000_000, "replay": 30_000, "rltorch_sac": 20_000, "sac": 20_000, "ddpg": 40_000}
     if args.worker:
         cap = args.max_steps or caps[args.worker]
         if args.worker in PRESETS:
@@ -253,7 +260,7 @@ def main() -> None:
     peers = {k: v for k, v in medians.items() if k in ("sac", "ddpg") and v is not None}
     if peers:
         fastest = min(peers, key=peers.get)
-        for learner in ("online", "replay"):
+        for learner in PRESETS:
             if medians.get(learner) is not None:
                 print(
                     f"whole-process time ratio {learner} / fastest SB3 ({fastest}): "

@@ -1,6 +1,6 @@
 """Benchmark: FetchReach-v4 with hindsight replay against Stable-Baselines3, and Fetch throughput.
 
-    python scripts/bench_fetch.py [--seeds 0 1 2] [--learners ddpg_her q_her sb3_sac] [--throughput]
+    python scripts/bench_fetch.py [--seeds 0 1 2] [--learners ddpg_her sac_her q_her sb3_sac] [--throughput]
 
 Every learner runs in its own process, one after another, single-threaded. Each is evaluated
 every 500 env steps on 20 deterministic episodes (fixed goals) and stops at the first evaluation
@@ -12,7 +12,8 @@ stopping rule saw (gymnasium resets with seeds 50,000-50,019, success = ``is_suc
 
 Learners: ``ddpg_her`` = ``experiment=fetch_reach`` (the replay actor-critic, DDPG + HER with the
 HER baselines' schedule, 2 x 64 networks), ``ddpg_her_large`` the same with the baselines' 3 x 256,
-``q_her`` = ``experiment=fetch_reach_q`` (approximate Q-learning, 81 discrete actions, HER),
+``sac_her`` = ``experiment=fetch_reach_sac`` (rltorch's soft actor-critic + HER, the same schedule and
+networks), ``q_her`` = ``experiment=fetch_reach_q`` (approximate Q-learning, 81 discrete actions, HER),
 ``sb3_sac`` = SB3 SAC + HerReplayBuffer with rl-zoo's FetchReach settings (future, 4 goals, batch
 256, gamma 0.95, lr 1e-3, learning_starts 1000, [64, 64], one critic, VecNormalize observations;
 rl-zoo's TimeFeatureWrapper is left out, sb3-contrib is not installed). SB3 needs the ``bench``
@@ -50,12 +51,14 @@ PRESETS = {
     "ddpg_her": ["experiment=fetch_reach"],
     "ddpg_her_large": ["experiment=fetch_reach", *LARGE],
     "q_her": ["experiment=fetch_reach_q"],
+    "sac_her": ["experiment=fetch_reach_sac"],
 }
-CAPS = {"ddpg_her": 5_000, "ddpg_her_large": 5_000, "q_her": 10_000, "sb3_sac": 5_000}
+CAPS = {"ddpg_her": 5_000, "ddpg_her_large": 5_000, "q_her": 10_000, "sac_her": 5_000, "sb3_sac": 5_000}
 NAMES = {
     "ddpg_her": "rltorch DDPG + HER, 2 x 64 (experiment=fetch_reach)",
     "ddpg_her_large": "rltorch DDPG + HER, 3 x 256 (experiment=fetch_reach, the baselines' size)",
     "q_her": "rltorch approximate Q + HER, 81 actions (experiment=fetch_reach_q)",
+    "sac_her": "rltorch SAC + HER, 2 x 64 (experiment=fetch_reach_sac)",
     "sb3_sac": "SB3 SAC + HerReplayBuffer (rl-zoo FetchReach settings)",
 }
 
@@ -427,7 +430,7 @@ def main() -> None:
     parser.add_argument(
         "--learners",
         nargs="+",
-        default=["ddpg_her", "ddpg_her_large", "q_her", "sb3_sac"],
+        default=["ddpg_her", "ddpg_her_large", "q_her", "sac_her", "sb3_sac"],
         choices=list(NAMES),
     )
     parser.add_argument("--max-steps", type=int, default=0, help="per-learner cap (0: the learner's default)")

@@ -275,6 +275,36 @@ class ReplayActorCriticConfig(ReplayConfig):
     exploration: SigmaConfig = field(default_factory=lambda: SigmaConfig(start=0.1))
 
 
+@algorithm("sac", "rltorch.algorithms.sac:SAC")
+@dataclass
+class SACConfig(ReplayConfig):
+    """Soft actor-critic (Haarnoja et al. 2018): a tanh-squashed Gaussian actor, twin Q-critics with
+    Polyak targets and the entropy temperature alpha tuned toward a target entropy.
+
+    Critic: y = r + gamma (1 - terminated) [min_k Q^-_k(x', u') - alpha log pi(u'|x')], u' ~ pi(.|x');
+    actor: min mean [alpha log pi(u|x) - min_k Q_k(x, u)], u ~ pi(.|x) reparameterised; temperature:
+    min -log alpha mean [log pi(u|x) + target_entropy]. Defaults are Stable-Baselines3's.
+    """
+
+    name: str = "sac"
+    gamma: float = 0.99
+    reward_scale: float = 1.0
+    buffer_size: int = 1_000_000
+    updates_per_step: float = 1.0
+    grad_clip: float | None = None
+    actor_lr: float = setting(3e-4, POSITIVE)  # actor learning rate (Adam)
+    critic_lr: float = setting(3e-4, POSITIVE)  # critics' learning rate (Adam)
+    alpha_lr: float = setting(3e-4, POSITIVE)  # learning rate of log alpha (Adam)
+    init_alpha: float = setting(1.0, POSITIVE)  # alpha at the start (the value kept with fixed_alpha)
+    target_entropy: float | None = setting(
+        None, ANY
+    )  # entropy alpha is tuned toward, of the action scaled to [-1, 1]^d; null = -action_dim
+    fixed_alpha: bool = setting(False, state=True)  # keep alpha = init_alpha (log alpha not optimised)
+    num_critics: int = setting(2, AT_LEAST_1, state=True)  # Q-critics whose minimum is used (2: twin)
+    log_std_min: float = setting(-20.0, ANY)  # the actor's log sigma is clamped to [log_std_min, log_std_max]
+    log_std_max: float = setting(2.0, ANY)
+
+
 @algorithm("fuzzy_q_iteration", "rltorch.algorithms.fuzzy_q_iteration:FuzzyQIteration")
 @dataclass
 class FuzzyQIterationConfig(AlgorithmConfig):
