@@ -1,4 +1,4 @@
-"""The console commands: ``rltorch-train`` (the Hydra training app) and ``rltorch-report``.
+"""The console commands: ``rltorch-train`` (the Hydra training app), ``rltorch-report`` and ``rltorch-judge``.
 
 ``rltorch-train [group=option ...] [key=value ...]``: see ``--help`` for the groups and examples,
 :mod:`rltorch.algorithms.schemas` and :mod:`rltorch.training.config` for every key. ``--help``,
@@ -12,6 +12,7 @@ top, e.g. ``train.total_steps``, are applied). The configs ship inside the packa
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import shutil
 import sys
@@ -115,6 +116,43 @@ def report() -> int:
         return 2
     try:
         print(write_report(args.paths, args.out, tuple(args.tags), reps=args.reps))
+    except ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def judge() -> int:
+    """``rltorch-judge RUN_DIR... [--best] [--episodes N] [--seed S] [--json]``: each run's policy on
+    unseen starts / goals (:func:`rltorch.training.judge.judge_run`), one table row per run."""
+    parser = argparse.ArgumentParser(description=judge.__doc__)
+    parser.add_argument("run_dirs", nargs="+", help="run directories (config.yaml and checkpoints/)")
+    parser.add_argument(
+        "--best", action="store_true", help="the kept policy (checkpoints/best.pt of eval.keep_best)"
+    )
+    parser.add_argument("--episodes", type=int, default=100, help="judged episodes (unseen starts or goals)")
+    parser.add_argument(
+        "--seed", type=int, default=50_000, help="seed of the judged env (not the run's eval.seed)"
+    )
+    parser.add_argument("--json", action="store_true", help="one JSON object per run instead of a table")
+    args = parser.parse_args()
+    from rltorch.training.judge import judge_run  # torch loads here
+
+    if not args.json:
+        print("| run | policy | env | episodes (seed) | return mean | return std | success rate |")
+        print("|---|---|---|---:|---:|---:|---:|")
+    try:
+        for run_dir in args.run_dirs:
+            row = judge_run(run_dir, best=args.best, episodes=args.episodes, seed=args.seed)
+            if args.json:
+                print(json.dumps(row), flush=True)
+                continue
+            success = "" if row["success_rate"] is None else f"{row['success_rate']:.3f}"
+            print(
+                f"| {row['run_dir']} | {row['policy']} | {row['env']} | {row['episodes']} ({row['seed']}) | "
+                f"{row['return_mean']:.2f} | {row['return_std']:.2f} | {success} |",
+                flush=True,
+            )
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -1,6 +1,6 @@
 """The package installs and runs outside a checkout: a wheel of this tree, installed into a fresh
 venv (with the constraints file), answers ``rltorch-train --help``, trains a 512-step smoke run and
-reports it with ``rltorch-report``, from a directory that holds no checkout (the configs ship inside
+reports and judges it with ``rltorch-report`` and ``rltorch-judge``, from a directory that holds no checkout (the configs ship inside
 the package). The venv borrows this interpreter's installed dependencies through a ``.pth`` line
 instead of downloading them again; the rltorch it imports is the wheel's."""
 
@@ -100,3 +100,5 @@ def test_a_wheel_installs_and_runs_outside_the_checkout(tmp_path):
         elsewhere,
     )
     assert "| smoke |" in reported.stdout
+    judged = _run([str(venv / "bin" / "rltorch-judge"), str(run_dir), "--episodes", "4", "--json"], elsewhere)
+    assert json.loads(judged.stdout.strip().splitlines()[-1])["episodes"] == 4

@@ -817,3 +817,25 @@ def test_the_lecture_demos_resume_after_sigkill_to_an_uninterrupted_runs_values(
     events = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"images": 0})
     events.Reload()
     assert {"surfaces/value_policy", "eval/trajectory"} <= set(events.Tags()["images"])
+
+
+@pytest.mark.slow
+def test_judge_scores_the_policy_on_starts_its_stopping_rule_never_saw(tmp_path):
+    """rltorch-judge's judge_run: the newest checkpoint's greedy policy on a fresh env seeded 50,000,
+    equal to an independent evaluation of load_run's policy on such an env; the eval seed is refused."""
+    from rltorch.envs.build import build_env
+    from rltorch.training.evaluation import evaluate
+    from rltorch.training.judge import judge_run
+    from rltorch.training.state import load_run
+
+    cfg = compose_config([*QUIET, "train.total_steps=512", "eval.episodes=4"])
+    summary = train(cfg, tmp_path / "run")
+    judged = judge_run(tmp_path / "run", episodes=8)
+    assert judged["episodes"] == 8 and judged["seed"] == 50_000 and judged["success_rate"] is None
+    _, parts = load_run(tmp_path / "run")
+    env = build_env(cfg.env, num_envs=8, seed=50_000, discrete=True)
+    expected = evaluate(env, parts.algorithm.eval_policy, max_steps=parts.info.max_steps, seed=50_000)
+    assert judged["return_mean"] == pytest.approx(expected.return_mean, abs=1e-4)
+    assert judged["return_mean"] != pytest.approx(summary["eval"]["return_mean"], abs=1e-6)  # other starts
+    with pytest.raises(ConfigError, match="eval.seed"):
+        judge_run(tmp_path / "run", seed=int(cfg.eval.seed))

@@ -88,7 +88,7 @@ def load_run_config(run_dir: str | Path) -> DictConfig:
     """The config a run directory was started with (``<run_dir>/config.yaml``), typed by the schemas."""
     path = Path(run_dir) / CONFIG_FILE
     if not path.is_file():
-        raise ConfigError(f"resume={str(run_dir)!r}: {path} does not exist (not an rltorch run directory)")
+        raise ConfigError(f"{str(run_dir)!r} is not an rltorch run directory: {path} does not exist")
     return typed_config(OmegaConf.load(path), str(path))
 
 
