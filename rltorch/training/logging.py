@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,24 @@ def config_markdown(cfg) -> str:
     return "|key|value|\n|-|-|\n" + rows
 
 
+def _after_the_newest_event_file(directory: Path) -> None:
+    """Waits (under a second) until the clock is past the newest event file's timestamp.
+
+    TensorBoard reads a directory's event files in name order, ``events.out.tfevents.<seconds>.<host>.
+    <pid>.<uid>``, and applies a resumed segment's purge step in that order; two segments started in
+    the same second of one process sort by the uid as text (".10" before ".9"), which would put the
+    resumed segment first and purge the wrong points."""
+    stamps = [
+        int(p.name.split(".")[3])
+        for p in directory.glob("events.out.tfevents.*")
+        if p.name.split(".")[3].isdigit()
+    ]
+    if stamps:
+        wait = max(stamps) + 1 - time.time()
+        if wait > 0:
+            time.sleep(wait)
+
+
 class RunLogger:
     """A ``SummaryWriter`` (or nothing, with ``tensorboard=False``) plus a tqdm progress bar."""
 
@@ -62,7 +81,9 @@ class RunLogger:
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self.writer = SummaryWriter(str(Path(run_dir) / "tensorboard"), purge_step=purge_step)
+            directory = Path(run_dir) / "tensorboard"
+            _after_the_newest_event_file(directory)
+            self.writer = SummaryWriter(str(directory), purge_step=purge_step)
         if progress is None:
             progress = sys.stdout.isatty()
         self.bar = None
