@@ -34,6 +34,7 @@ from rltorch.settings import (
     POSITIVE,
     UNIT,
     field_rule,
+    nested_schemas,
     numeric_fields,
     setting,
     text_fields,
@@ -339,14 +340,9 @@ def schema_tree() -> list[type]:
     seen: list[type] = []
     while roots:
         schema = roots.pop()
-        if schema in seen:
-            continue
-        seen.append(schema)
-        for f in dataclasses.fields(schema):
-            if f.default_factory is not dataclasses.MISSING:
-                default = f.default_factory()
-                if dataclasses.is_dataclass(default):
-                    roots.append(type(default))
+        if schema not in seen:
+            seen.append(schema)
+            roots.extend(nested_schemas(schema).values())
     return seen
 
 
