@@ -4,12 +4,12 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup train test test-fast lint reproduce bench bench-envs bench-learning bench-actor-critic clean
+.PHONY: setup train test test-fast docs lint reproduce bench bench-envs bench-learning bench-actor-critic clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e ".[test,slurm]"
+	$(PY) -m pip install -q -c constraints.txt -e ".[test,slurm,docs]"
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -24,6 +24,10 @@ test: $(STAMP)
 # everything not marked slow: about a minute
 test-fast: $(STAMP)
 	$(PY) -m pytest tests -n auto -m "not slow" $(ARGS)
+
+# the documentation site (docs/, mkdocs.yml) into site/; warnings (broken links, missing references) fail
+docs: $(STAMP)
+	$(VENV)/bin/mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
