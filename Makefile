@@ -27,7 +27,7 @@ test-fast: $(STAMP)
 
 # the documentation site (docs/, mkdocs.yml) into site/; warnings (broken links, missing references) fail
 docs: $(STAMP)
-	$(VENV)/bin/mkdocs build --strict --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

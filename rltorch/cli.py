@@ -59,15 +59,18 @@ def only_hydra_files(run_dir) -> bool:
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="config")
-def train(cfg: DictConfig) -> dict:
+def train(cfg: DictConfig) -> dict | float:
+    """One run; returns its summary, or with ``objective=`` that summary value (what a sweeper maximizes)."""
     run_dir = HydraConfig.get().runtime.output_dir
     from rltorch.training import train as train_run  # torch and TorchRL load here, after composition
+    from rltorch.training.app import objective_value
 
     fresh = not cfg.resume and only_hydra_files(run_dir)
     try:
         if cfg.resume:
             cfg = resumed_config(cfg)
         summary = train_run(cfg, run_dir, resume=bool(cfg.resume))
+        value = objective_value(summary, cfg.objective) if cfg.get("objective") else None
     except ConfigError as error:
         if fresh and only_hydra_files(run_dir):
             shutil.rmtree(run_dir, ignore_errors=True)  # a bad input leaves no half-made run directory
@@ -80,7 +83,17 @@ def train(cfg: DictConfig) -> dict:
         f"{summary['wall_time_s']:.1f} s; eval return {evaluation['return_mean']:.2f} "
         f"+- {evaluation['return_std']:.2f} over {evaluation['episodes']} episodes"
     )
+    if summary.get("judged"):
+        judged = summary["judged"]
+        success = "" if judged["success_rate"] is None else f", success rate {judged['success_rate']:.3f}"
+        print(
+            f"judged ({judged['policy']} policy, {judged['episodes']} unseen episodes, seed {judged['seed']}): "
+            f"return {judged['return_mean']:.2f} +- {judged['return_std']:.2f}{success}"
+        )
     print(f"run directory: {summary['run_dir']}", flush=True)
+    if value is not None:
+        print(f"objective {cfg.objective}: {value:.4f}", flush=True)
+        return value
     return summary
 
 

@@ -13,6 +13,8 @@ tensordict 0.14.3). Nothing else in ``rltorch`` reads a private attribute of the
 - ``torch._foreach_lerp_``: that fused step.
 - ``TensorDictModule._write_to_tensordict``: overridden by ``TensorModule`` (plain-tensor outputs
   written directly; tensordict 0.14 searches ``sys.path`` for pandas on every forward otherwise).
+- ``WandbLogger._log_payload``: one W&B row under the tag's own step metric, for media (images)
+  that ``log_metrics`` would coerce to numbers.
 """
 
 from __future__ import annotations
@@ -31,6 +33,11 @@ def collector_traj_pool(collector):
 def weight_sync_schemes(collector) -> dict:
     """A collector's weight-sync schemes by name (``_weight_sync_schemes``; empty where it has none)."""
     return getattr(collector, "_weight_sync_schemes", None) or {}
+
+
+def wandb_log_payload(logger, payload: dict, step: int) -> None:
+    """Logs ``payload`` through a ``WandbLogger`` at ``step`` of each tag's step metric (``_log_payload``)."""
+    logger._log_payload(payload, step=step)
 
 
 def soft_update_pairs(updater) -> tuple:

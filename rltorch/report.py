@@ -88,6 +88,10 @@ def load_run_record(path: Path, tags: tuple[str, ...]) -> RunRecord:
                 np.array([h["env_steps"] for h in history], float),
                 np.array([h[key] for h in history], float),
             )
+        judged = summary.get("judged") or {}
+        key = tag.removeprefix("judged/")
+        if tag not in record.scalars and tag.startswith("judged/") and judged.get(key) is not None:
+            record.scalars[tag] = (np.array([summary["env_steps"]], float), np.array([judged[key]], float))
     return record
 
 

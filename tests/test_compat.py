@@ -84,3 +84,14 @@ def test_tensordict_module_write_has_the_overridden_signature():
     assert parameters[:5] == ["self", "tensordict", "tensors", "tensordict_out", "out_keys"], (
         f"tensordict TensorDictModule._write_to_tensordict changed its signature: {parameters}"
     )
+
+
+def test_wandb_logger_log_payload_takes_a_payload_and_a_step():
+    from torchrl.record.loggers.wandb import WandbLogger
+
+    method = getattr(WandbLogger, "_log_payload", None)
+    assert method is not None, "torchrl WandbLogger._log_payload is gone"
+    parameters = inspect.signature(method).parameters
+    assert list(parameters)[:2] == ["self", "payload"] and "step" in parameters, (
+        f"torchrl WandbLogger._log_payload changed its signature: {list(parameters)}"
+    )

@@ -17,7 +17,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from rltorch.errors import ConfigError
 from rltorch.training import checkpoint as ckpt
 from rltorch.training.config import validate_values
-from rltorch.training.logging import RunLogger, config_markdown
+from rltorch.training.judge import judge_policy
+from rltorch.training.logging import RunLogger, config_markdown, flatten_config
 from rltorch.training.metrics import Counters
 from rltorch.training.parts import build_parts
 from rltorch.training.rundir import (
@@ -30,6 +31,7 @@ from rltorch.training.rundir import (
     write_text_atomic,
 )
 from rltorch.training.state import restore
+from rltorch.training.trackers import Tracker, check_tracker
 from rltorch.training.trainer import Trainer
 
 log = logging.getLogger("rltorch.train")
@@ -65,6 +67,18 @@ def check_config(cfg) -> None:
                 f"collector.num_workers ({workers}) must divide env.num_envs ({cfg.env.num_envs}) and "
                 f"algo.frames_per_batch ({algo.frames_per_batch})"
             )
+    check_tracker(cfg.logger)
+    judge = cfg.get("judge")
+    if judge is not None and int(judge.episodes) > 0:
+        if int(judge.seed) == int(cfg.eval.seed):
+            raise ConfigError(
+                f"judge.seed ({judge.seed}) is eval.seed, which the stopping rule sees; pick another"
+            )
+        if judge.best and not cfg.eval.get("keep_best"):
+            raise ConfigError("judge.best=true judges checkpoints/best.pt, which needs eval.keep_best=true")
+    objective = cfg.get("objective")
+    if objective and objective.startswith("judged.") and (judge is None or int(judge.episodes) < 1):
+        raise ConfigError(f"objective={objective} needs judge.episodes >= 1 (the judged episodes)")
     try:
         device = torch.device(str(cfg.train.device))
     except RuntimeError:
@@ -75,6 +89,35 @@ def check_config(cfg) -> None:
         raise ConfigError(f"train.device={cfg.train.device!r}: this torch build has no CUDA device; use cpu")
     if device.type not in ("cpu", "cuda"):
         raise ConfigError(f"train.device={cfg.train.device!r} is not supported; use cpu or cuda")
+
+
+def judged(cfg, run_dir: Path, parts, summary: dict) -> dict | None:
+    """``judge.episodes`` episodes of the final (or kept, ``judge.best``) policy on unseen starts /
+    goals, seeded ``judge.seed``: what ``rltorch-judge`` reports, measured at the run's end."""
+    judge = cfg.get("judge")
+    if judge is None or int(judge.episodes) < 1 or summary["diverged"]:
+        return None
+    if judge.best:
+        from rltorch.training.state import load_run
+
+        cfg, parts = load_run(run_dir, best=True)
+    row = judge_policy(cfg, parts, episodes=int(judge.episodes), seed=int(judge.seed))
+    return {**row, "policy": "best.pt" if judge.best else "final"}
+
+
+def objective_value(summary: dict, objective: str) -> float:
+    """The summary value ``objective`` names (``judged.return_mean``, ``eval.success_rate``, ...)."""
+    section, key = objective.split(".", 1)
+    if summary.get("diverged"):
+        log.error("objective=%s: the run diverged; nan (a sweeper records a failed trial)", objective)
+        return float("nan")
+    value = (summary.get(section) or {}).get(key)
+    if value is None:
+        raise ConfigError(
+            f"objective={objective}: this run's summary has no {objective} "
+            f"({'the env reports no success' if key == 'success_rate' else 'nothing was judged'})"
+        )
+    return float(value)
 
 
 def _as_config(cfg) -> DictConfig:
@@ -135,6 +178,9 @@ def _train_locked(cfg, run_dir: Path, state, parts, counters: Counters, eval_his
     # step was written before the checkpoint), a run resumed without one purges everything.
     algorithm = parts.algorithm
     step = counters.step(algorithm.step_unit)
+    tracker = None
+    if cfg.logger.get("tracker", "none") != "none":
+        tracker = Tracker(cfg, run_dir, resume=resume, flat_config=flatten_config(saved))
     logger = RunLogger(
         run_dir,
         tensorboard=cfg.logger.tensorboard,
@@ -142,10 +188,20 @@ def _train_locked(cfg, run_dir: Path, state, parts, counters: Counters, eval_his
         total_steps=algorithm.budget(cfg),
         initial_steps=step,
         purge_step=(step + 1 if state is not None else 0) if resume else None,
+        tracker=tracker,
     )
     if step == 0:
         logger.text("config", config_markdown(cfg))
-    summary = Trainer(cfg, run_dir, parts, logger, counters, eval_history).run(state)
+    try:
+        summary = Trainer(cfg, run_dir, parts, logger, counters, eval_history).run(state)
+    except BaseException:
+        if tracker is not None:
+            tracker.abandon()
+        raise
+    summary["judged"] = judged(cfg, run_dir, parts, summary)
+    if summary["judged"] is not None:
+        values = {f"judged/{key}": summary["judged"][key] for key in ("return_mean", "success_rate")}
+        logger.scalars({k: v for k, v in values.items() if v is not None}, counters.step(algorithm.step_unit))
     logger.close()
     write_json_atomic(run_dir / SUMMARY_FILE, summary)
     return summary

@@ -187,6 +187,18 @@ class LoggerConfig:
         0, AT_LEAST_0
     )  # env steps between evaluation videos during training; 0 = only at the end
     progress: bool | None = None  # progress bar; null = only when stdout is a terminal
+    tracker: str = setting(
+        "none", choices=choices.TRACKERS
+    )  # an experiment tracker beside TensorBoard, the same tags at the same steps: none | csv (<run_dir>/csv) | mlflow | wandb
+    tracker_project: str = setting(
+        "rltorch", free_text=True
+    )  # the MLflow experiment / W&B project runs log into
+    mlflow_tracking_uri: str | None = setting(
+        None, free_text=True
+    )  # MLflow's store (sqlite:///mlflow.db, http://host:5000); null: MLFLOW_TRACKING_URI or MLflow's default
+    wandb_mode: str = setting(
+        "offline", choices=choices.WANDB_MODES
+    )  # offline: <run_dir>/wandb, uploaded later with `wandb sync`; online: the W&B server
 
 
 @dataclass
@@ -209,6 +221,16 @@ class EvalConfig:
     # constructor arguments of the evaluation env over env.kwargs (e.g. its start distribution)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     keep_best: bool = False  # save the best-evaluated policy (success, then return): checkpoints/best.pt
+
+
+@dataclass
+class JudgeConfig:
+    """The run's policy judged at its end on starts / goals that neither its training nor its
+    stopping rule saw (:func:`rltorch.training.judge.judge_policy`), into summary.json's ``judged``."""
+
+    episodes: int = setting(0, AT_LEAST_0)  # judged episodes (unseen starts or goals); 0: no judging
+    seed: int = setting(50_000, AT_LEAST_0)  # seed of the judged env; must differ from eval.seed
+    best: bool = False  # judge checkpoints/best.pt (eval.keep_best) instead of the final policy
 
 
 @dataclass
@@ -269,6 +291,10 @@ class Config:
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     collector: CollectorConfig = field(default_factory=CollectorConfig)
+    judge: JudgeConfig = field(default_factory=JudgeConfig)
+    objective: str | None = setting(
+        None, choices=choices.OBJECTIVES
+    )  # what rltorch-train returns (Hydra's sweepers, e.g. Optuna, maximize it): a summary.json value; null: the summary
 
 
 APPROXIMATOR_SCHEMAS: dict[str, type[ApproximatorConfig]] = {

@@ -16,13 +16,11 @@ from rltorch.training.state import load_run
 JUDGE_SEED = 50_000
 
 
-def judge_run(
-    run_dir: str | Path, *, best: bool = False, episodes: int = 100, seed: int = JUDGE_SEED
-) -> dict:
-    """The judged return (mean, std) and success rate (goal envs) of a run directory's policy."""
+def judge_policy(cfg, parts, *, episodes: int = 100, seed: int = JUDGE_SEED) -> dict:
+    """The judged return (mean, std) and success rate (goal envs) of ``parts``' greedy policy on
+    ``episodes`` episodes of a fresh evaluation env seeded with ``seed``."""
     if int(episodes) < 1:
         raise ConfigError(f"episodes must be >= 1, got {episodes}")
-    cfg, parts = load_run(run_dir, best=best)
     if int(seed) == int(cfg.eval.seed):
         raise ConfigError(f"seed={seed} is the run's eval.seed, which its stopping rule saw; pick another")
     env = build_env(
@@ -38,11 +36,15 @@ def judge_run(
         result = evaluate(env, parts.algorithm.eval_policy, max_steps=parts.info.max_steps, seed=int(seed))
     finally:
         env.close()
-    return {
-        "run_dir": str(run_dir),
-        "policy": "best.pt" if best else "newest checkpoint",
-        "env": cfg.env.name,
-        "seed": int(seed),
-        **result.as_dict(),
-        "success_rate": result.success_rate,
-    }
+    return {"env": cfg.env.name, "seed": int(seed), **result.as_dict(), "success_rate": result.success_rate}
+
+
+def judge_run(
+    run_dir: str | Path, *, best: bool = False, episodes: int = 100, seed: int = JUDGE_SEED
+) -> dict:
+    """:func:`judge_policy` of a run directory's newest checkpoint (or ``best.pt``)."""
+    if int(episodes) < 1:
+        raise ConfigError(f"episodes must be >= 1, got {episodes}")
+    cfg, parts = load_run(run_dir, best=best)
+    row = judge_policy(cfg, parts, episodes=episodes, seed=seed)
+    return {"run_dir": str(run_dir), "policy": "best.pt" if best else "newest checkpoint", **row}

@@ -1,4 +1,5 @@
-"""TensorBoard logging with stable tag prefixes, and the progress bar.
+"""TensorBoard logging with stable tag prefixes (and the same tags to ``logger.tracker``:
+:mod:`rltorch.training.trackers`), and the progress bar.
 
 Tags (x axis: env steps):
 
@@ -65,7 +66,8 @@ def _after_the_newest_event_file(directory: Path) -> None:
 
 
 class RunLogger:
-    """A ``SummaryWriter`` (or nothing, with ``tensorboard=False``) plus a tqdm progress bar."""
+    """A ``SummaryWriter`` (or nothing, with ``tensorboard=False``), an optional experiment tracker
+    (:class:`~rltorch.training.trackers.Tracker`: the same tags at the same steps) and a tqdm bar."""
 
     def __init__(
         self,
@@ -76,8 +78,10 @@ class RunLogger:
         total_steps: int,
         initial_steps: int = 0,
         purge_step: int | None = None,
+        tracker=None,
     ):
         self.writer = None
+        self.tracker = tracker
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -104,18 +108,28 @@ class RunLogger:
         if self.writer is not None:
             for tag, value in values.items():
                 self.writer.add_scalar(tag, value, step)
+        if self.tracker is not None:
+            for tag, value in values.items():
+                self.tracker.add("scalar", tag, value, step)
 
     def histograms(self, module, step: int, prefix: str = "params") -> None:
-        if self.writer is not None:
-            for name, parameter in module.named_parameters():
-                self.writer.add_histogram(f"{prefix}/{name}", parameter.detach().cpu(), step)
+        for name, parameter in module.named_parameters():
+            values = parameter.detach().cpu()
+            if self.writer is not None:
+                self.writer.add_histogram(f"{prefix}/{name}", values, step)
+            if self.tracker is not None:
+                self.tracker.add("histogram", f"{prefix}/{name}", values.numpy().copy(), step)
 
     def image(self, tag: str, image: np.ndarray, step: int) -> None:
         if self.writer is not None:
             self.writer.add_image(tag, image, step, dataformats="HWC")
+        if self.tracker is not None:
+            self.tracker.add("image", tag, image, step)
 
     def video(self, tag: str, frames: np.ndarray, step: int, fps: int = 20) -> None:
         """frames [T, 3, H, W] uint8."""
+        if self.tracker is not None:
+            self.tracker.add("video", tag, frames, step, fps=fps)
         if self.writer is not None:
             try:
                 self.writer.add_video(tag, frames[None], step, fps=fps)
@@ -146,13 +160,19 @@ class RunLogger:
             log.error(message)
 
     def flush(self) -> None:
-        """Events written so far reach the disk (before a checkpoint: a kill then loses nothing it covers)."""
+        """Events written so far reach the disk and the tracker (before a checkpoint: a kill then
+        loses nothing it covers)."""
         if self.writer is not None:
             self.writer.flush()
+        if self.tracker is not None:
+            self.tracker.commit()
 
     def close(self) -> None:
+        """The end of a finished run (a killed one never gets here: its tracker run stays open to resume)."""
         if self.bar is not None:
             self.bar.close()
         if self.writer is not None:
             self.writer.flush()
             self.writer.close()
+        if self.tracker is not None:
+            self.tracker.close(finished=True)
