@@ -249,6 +249,7 @@ def test_optuna_sweeper_runs_trials_and_reports_the_best_judged_return(tmp_path)
         "-m",
         "experiment=tune_pendulum_actor_critic",
         "hydra.sweeper.n_trials=3",
+        "hydra/launcher=basic",
         "train.total_steps=4096",
         "env.num_envs=256",
         "algo.frames_per_batch=256",

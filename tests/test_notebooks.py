@@ -1,5 +1,11 @@
-"""Every notebook executes top to bottom (outputs are stripped in the repository)."""
+"""Every notebook executes top to bottom (outputs are stripped in the repository).
 
+A notebook's first code cell tagged ``parameters`` holds its budgets (papermill's convention);
+the test runs every cell with the smaller budgets of :data:`TEST_BUDGETS`, injected right after
+that cell, so it checks that the whole notebook works, not the numbers of its full-budget runs
+(those are the benchmarks')."""
+
+import re
 from pathlib import Path
 
 import nbformat
@@ -9,6 +15,33 @@ from nbclient import NotebookClient
 pytestmark = pytest.mark.notebook
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+TEST_BUDGETS = {
+    "01_classical_rl.ipynb": {"DIVERGENCE_STEPS": 500, "MAZE_GAMMAS": 5},
+    "02_pendulum_q_learning.ipynb": {"TOTAL_STEPS": 3000},
+    "03_standard_vs_averaging.ipynb": {
+        "RUNS": 32,
+        "STEPS": 500,
+        "GAMMAS": 5,
+        "GAMMA1_ITERATIONS": 1000,
+        "DRAWS": 1,
+        "CONVERGENCE_ITERATIONS": 1000,
+    },
+    "04_actor_critic.ipynb": {"ONLINE_STEPS": 51_200, "REPLAY_STEPS": 1500, "CASCADE_STEPS": 20_480},
+    "05_fetch.ipynb": {"TOTAL_STEPS": 1000, "EVAL_EVERY": 500, "EVAL_EPISODES": 4},
+}
+
+
+def with_test_budgets(notebook, budgets: dict) -> None:
+    """Inserts ``NAME = value`` lines after the ``parameters`` cell, each name one it assigns."""
+    if not budgets:
+        return
+    (index,) = [i for i, c in enumerate(notebook.cells) if "parameters" in c.metadata.get("tags", [])]
+    assigned = set(re.findall(r"^(\w+)\s*=", notebook.cells[index].source, flags=re.M))
+    assert set(budgets) <= assigned, (
+        f"the parameters cell no longer assigns {sorted(set(budgets) - assigned)}"
+    )
+    source = "\n".join(f"{name} = {value!r}" for name, value in budgets.items())
+    notebook.cells.insert(index + 1, nbformat.v4.new_code_cell(source))
 
 
 @pytest.mark.slow
@@ -19,7 +52,13 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     assert all(not cell.get("outputs") for cell in notebook.cells if cell.cell_type == "code"), (
         "strip outputs"
     )
+    with_test_budgets(notebook, TEST_BUDGETS.get(path.name, {}))
     NotebookClient(
         notebook, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
     ).execute()
+    assert all(cell.get("outputs") is not None for cell in notebook.cells if cell.cell_type == "code")
     assert any(cell.get("outputs") for cell in notebook.cells if cell.cell_type == "code")
+
+
+def test_test_budgets_name_existing_notebooks():
+    assert set(TEST_BUDGETS) <= {p.name for p in NOTEBOOKS}
