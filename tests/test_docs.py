@@ -1,12 +1,15 @@
-"""The README, checked without building the site (``make docs`` builds it strictly in CI): its
-relative links point at files, its commands name real Makefile targets, console scripts and
-scripts, and the numbers of its headline table are on the docs pages it summarises."""
+"""The README and the docs pages, checked without building the site (``make docs`` builds it
+strictly in CI): the README's relative links point at files, the numbers of its headline table are
+on the docs pages it summarises, every command names a real Makefile target, console script and
+script, and every training command of README and docs composes as written."""
 
 from __future__ import annotations
 
 import re
 import tomllib
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -82,3 +85,67 @@ def test_headline_numbers_are_on_a_docs_page():
         if not any(all(number in text for number in numbers) for text in pages.values()):
             stale.append((row.split("|")[1].strip(), sorted(numbers)))
     assert not stale, f"headline rows whose numbers no docs page holds together: {stale}"
+
+
+PAGES = sorted((ROOT / "docs").rglob("*.md"))
+TRAIN_COMMAND = re.compile(r"(?:python\s+scripts/train\.py|rltorch-train|make\s+train\s+ARGS=[\"']?)\s*(.*)")
+
+
+def train_overrides(text: str) -> list[str] | None:
+    """The overrides of a training command line, or None where it is not one / holds a placeholder."""
+    match = TRAIN_COMMAND.search(text)
+    if match is None:
+        return None
+    tokens = match.group(1).strip().strip("\"'").split()
+    if any(token.startswith("--") or "..." in token or "<" in token for token in tokens):
+        return None  # Hydra's own flags (--help, --cfg), placeholders (<run_dir>, key=value ...)
+    overrides = [t for t in tokens if t != "-m" and "=" in t]
+    if any(t.startswith("resume=") for t in overrides):
+        return None
+    return [first_of_sweep(t) for t in overrides]
+
+
+def first_of_sweep(override: str) -> str:
+    """``seed=0,1,2`` -> ``seed=0`` (a multirun's first job); lists and Optuna's ranges stay whole."""
+    key, value = override.split("=", 1)
+    if value.startswith("[") or "(" in value:
+        return override
+    return f"{key}={value.split(',')[0]}"
+
+
+@pytest.mark.slow
+def test_every_training_command_in_the_readme_and_the_docs_composes():
+    """Each ``scripts/train.py`` / ``rltorch-train`` line of a code block or span composes as
+    written (every group option exists, every key is declared, every value has its type):
+    the command a reader copies at least starts."""
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    from rltorch.training import compose_config
+
+    commands, failures = 0, []
+    for path in [README, *PAGES]:
+        for text in code_text(path.read_text()):
+            overrides = train_overrides(text)
+            if overrides is None:
+                continue
+            commands += 1
+            try:
+                compose_config(overrides, return_hydra_config=True)
+            except (HydraException, OmegaConfBaseException, ValueError) as error:
+                failures.append(f"{path.relative_to(ROOT)}: {text.strip()}: {str(error).splitlines()[0]}")
+    assert commands >= 40, commands
+    assert not failures, "\n".join(failures)
+
+
+def test_every_script_make_target_and_console_command_in_the_docs_exists():
+    targets, scripts = make_targets(), console_scripts()
+    missing = set()
+    for path in PAGES:
+        for text in code_text(path.read_text()):
+            missing |= {
+                f"make {t}" for t in re.findall(r"(?:^|\s)make\s+([a-z][\w-]*)", text) if t not in targets
+            }
+            missing |= {n for n in re.findall(r"(?:^|\s)(rltorch-[a-z]+)", text) if n not in scripts}
+            missing |= {p for p in re.findall(r"(scripts/[\w./-]+\.py)", text) if not (ROOT / p).is_file()}
+    assert not missing, f"{sorted(missing)} named in docs/ do not exist"
