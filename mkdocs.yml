@@ -90,6 +90,7 @@ nav:
       - api/approximators.md
       - api/exploration.md
       - api/objectives.md
+      - api/models.md
       - api/planning.md
       - api/learning.md
       - api/lectures.md

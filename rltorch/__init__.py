@@ -10,7 +10,7 @@ layers (``tests/test_layers.py`` walks every import, lazy ones included), and no
 3. ``control``: PID
 4. ``approximators`` (feature maps, heads, the action grid), ``exploration`` (schedules, policies)
 5. ``envs``: the environments, their declared capabilities, ``build_env`` / ``env_info``
-6. ``objectives``: the TorchRL losses
+6. ``objectives``: the TorchRL losses; ``models``: models of the system and Dyna (deck 000 slide 57)
 7. ``planning``, ``learning``: DP and fuzzy Q-iteration; online tabular / linear learners
 8. ``lectures``: the decks' experiments as functions
 9. ``algorithms``: the registry, the contract, one module per algorithm, their networks and buffers
@@ -27,7 +27,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("control",),
     ("approximators", "exploration"),
     ("envs",),
-    ("objectives",),
+    ("objectives", "models"),
     ("planning", "learning"),
     ("lectures",),
     ("algorithms",),

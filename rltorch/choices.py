@@ -26,6 +26,7 @@ AVERAGING_OUTPUTS = ("softmax", "normalized_relu")
 INITS = ("zeros", "uniform", "normal")
 SQUASHES = ("clip", "tanh")
 COLLECTOR_BACKENDS = ("local", "async", "ray")
+MODELS = ("mlp_ensemble", "exact")  # model=: a learned ensemble or the env's own dynamics (Dyna)
 TRACKERS = ("none", "csv", "mlflow", "wandb")  # logger.tracker: an experiment tracker beside TensorBoard
 WANDB_MODES = ("offline", "online")
 OBJECTIVES = ("judged.return_mean", "judged.success_rate", "eval.return_mean", "eval.success_rate")

@@ -30,7 +30,7 @@ register_configs()
 register_resolvers()
 log = logging.getLogger("rltorch.train")
 
-GROUPS = ("env", "algo", "approximator", "actor", "logger", "experiment")
+GROUPS = ("env", "algo", "approximator", "actor", "model", "logger", "experiment")
 
 
 def resumed_config(cfg: DictConfig) -> DictConfig:

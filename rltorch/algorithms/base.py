@@ -62,6 +62,7 @@ class Algorithm(nn.Module):
             raise ConfigError(f"algo={algo.name!r} has no actor; drop actor={cfg.actor.name}")
         self.info = info
         self.exploration = None  # set by learners that explore with a schedule
+        self.dyna = None  # a model of the system and its imagined transitions (``model=``, attach_model)
         # goal-conditioned envs and algo.input_norm: networks read z = norm([x, g]) ("network_input")
         self.network_input, self.network_info = build_network_input(algo, info)
         self.gamma = check_discount(algo.gamma, "algo.gamma")
@@ -106,10 +107,21 @@ class Algorithm(nn.Module):
             data.set(("next", "reward"), data.get(("next", "reward")) * self.reward_scale)
         if self.network_input is not None:
             self.network_input.update_stats(data)
+        if self.dyna is not None:
+            self.dyna.observe(data)
         return data
 
+    def attach_model(self, cfg_model, name: str) -> None:
+        """``model=``: Dyna's model of the system (:mod:`rltorch.models.dyna`), once the learner is built."""
+        from rltorch.models.dyna import build_dyna
+
+        self.dyna = build_dyna(cfg_model, self.info, self, name)
+
     def prepare(self, data: TensorDictBase) -> TensorDictBase:
-        """A (replayed, relabelled) batch as the networks read it: z for x and x' when they read one."""
+        """A (replayed, relabelled) batch as the networks read it: z for x and x' when they read one;
+        with a model, part of it imagined (Dyna)."""
+        if self.dyna is not None:
+            data = self.dyna.mix(data)
         return data if self.network_input is None else self.network_input.prepare(data)
 
     def num_updates(self, frames: int, env_steps: int, credit: float) -> tuple[int, float]:
@@ -162,17 +174,24 @@ class Algorithm(nn.Module):
     def load_extra_state(self, state: dict) -> None:
         pass
 
+    def all_optimizers(self) -> dict:
+        """The learner's optimizers and the model's (``model``), as checkpoints hold them."""
+        optimizers = dict(self.optimizers())
+        if self.dyna is not None and self.dyna.optimizer is not None:
+            optimizers["model"] = self.dyna.optimizer
+        return optimizers
+
     def checkpoint_state(self) -> dict:
         return {
             "modules": self.state_dict(),
-            "optimizers": {name: opt.state_dict() for name, opt in self.optimizers().items()},
+            "optimizers": {name: opt.state_dict() for name, opt in self.all_optimizers().items()},
             "replay": None if self.replay_buffer is None else self.replay_buffer.state_dict(),
             "extra": self.extra_state(),
         }
 
     def load_checkpoint_state(self, state: dict) -> None:
         self.load_state_dict(state["modules"])
-        optimizers = self.optimizers()
+        optimizers = self.all_optimizers()
         if set(state["optimizers"]) != set(optimizers):
             raise ValueError(f"optimizers {sorted(state['optimizers'])} != {sorted(optimizers)}")
         for name, optimizer in optimizers.items():
@@ -188,6 +207,8 @@ class Algorithm(nn.Module):
         values = {}
         if self.replay_buffer is not None:
             values["charts/buffer_size"] = float(len(self.replay_buffer))
+        if self.dyna is not None:
+            values.update(self.dyna.scalars())
         return values
 
     def networks(self) -> dict[str, nn.Module]:

@@ -5,6 +5,7 @@ defaults:
   - base_config
   - env: pendulum
   - actor: null
+  - model: null
   - algo: approx_q
   - approximator: mlp
   - logger: tensorboard

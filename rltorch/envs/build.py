@@ -129,4 +129,5 @@ def env_info(cfg_env, env: TransformedEnv) -> EnvInfo:
         physical_state_names=capabilities.physical_state_names,
         can_snapshot=capabilities.can_snapshot,
         can_render=capabilities.can_render,
+        terminates=capabilities.is_terminal is not None or capabilities.mdp is not None,
     )

@@ -161,6 +161,8 @@ class EnvInfo:
     physical_state_names: tuple[str, ...] | None = None  # entries of key "state" (the cascade's cart)
     can_snapshot: bool = False  # snapshot() / load_snapshot(): exact resume of the copies between batches
     can_render: bool = False  # render_frames(): [N, H, W, 3] uint8 frames of every copy (videos)
+    # the env can end an episode by itself (is_terminal, a finite MDP's terminal states)
+    terminates: bool = False
 
     @property
     def action_dim(self) -> int:

@@ -173,6 +173,21 @@ class OneHotConfig(ApproximatorConfig):
 
 
 @dataclass
+class ModelConfig:
+    """A model of the system, deck 000 slide 57 (:mod:`rltorch.models.dyna`): ``mlp_ensemble``, K
+    MLPs learned from the run's transitions, or ``exact``, the env's own dynamics; a share of every
+    replayed minibatch is imagined from it (Dyna)."""
+
+    name: str = setting("mlp_ensemble", choices=choices.MODELS)  # mlp_ensemble | exact
+    ensemble: int = setting(5, AT_LEAST_1)  # members of the learned ensemble
+    hidden: list[int] = setting(range=AT_LEAST_1, factory=lambda: [200, 200])  # hidden layers of each member
+    lr: float = setting(1e-3, POSITIVE)  # Adam step size of the model
+    train_every: int = setting(1, AT_LEAST_1)  # learner updates per model step (each on the real minibatch)
+    dyna_ratio: float = setting(0.5, UNIT)  # share of each minibatch replaced by imagined transitions
+    horizon: int = setting(1, AT_LEAST_1)  # steps of each imagined rollout from a replayed observation
+
+
+@dataclass
 class LoggerConfig:
     tensorboard: bool = True  # write TensorBoard event files into <run_dir>/tensorboard
     scalars_every: int = setting(
@@ -287,6 +302,7 @@ class Config:
     algo: Any = MISSING  # one of the registered algorithms' schemas (rltorch.algorithms.schemas), chosen by the algo group
     approximator: Any = MISSING  # the value function (Q, or the critic V / Q): one of APPROXIMATOR_SCHEMAS
     actor: Any = None  # the policy h(x) of the actor-critics: one of APPROXIMATOR_SCHEMAS (group actor)
+    model: Any = None  # a model of the system for Dyna (group model: mlp_ensemble | exact); null: none
     logger: LoggerConfig = MISSING
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -322,6 +338,7 @@ def register_configs() -> None:
     for name, entry in ALGORITHMS.items():
         store.store(group="schema/algo", name=name, node=entry.schema)
     store.store(group="schema/logger", name="logger", node=LoggerConfig)
+    store.store(group="schema/model", name="model", node=ModelConfig)
     for name, schema in APPROXIMATOR_SCHEMAS.items():
         store.store(group="schema/approximator", name=name, node=schema)
 
@@ -362,7 +379,14 @@ def typed_config(loaded, source: str = "config"):
 
 def schema_tree() -> list[type]:
     """Every schema of the app (nested ones included): what the rules test walks."""
-    roots = [Config, EnvConfig, LoggerConfig, *algorithm_schemas().values(), *APPROXIMATOR_SCHEMAS.values()]
+    roots = [
+        Config,
+        EnvConfig,
+        LoggerConfig,
+        ModelConfig,
+        *algorithm_schemas().values(),
+        *APPROXIMATOR_SCHEMAS.values(),
+    ]
     seen: list[type] = []
     while roots:
         schema = roots.pop()

@@ -35,5 +35,7 @@ def build_parts(cfg, *, env_seed: int) -> Parts:
         kwargs_override=dict(cfg.eval.get("env_kwargs") or {}),
         **kind,
     )
-    algorithm = cls(cfg, info).to(device)
+    algorithm = cls(cfg, info)
+    algorithm.attach_model(cfg.get("model"), cfg.algo.name)
+    algorithm = algorithm.to(device)
     return Parts(env=env, eval_env=eval_env, info=info, algorithm=algorithm, env_seed=int(env_seed))

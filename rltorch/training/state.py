@@ -29,7 +29,10 @@ def fingerprint(cfg) -> dict[str, object]:
         algorithm_class(cfg.algo.name)  # the ConfigError listing the registered ones
     keys = ("name", *state_keys(ALGORITHMS[cfg.algo.name].schema))
     flat = {f"algo.{key}": OmegaConf.select(cfg.algo, key) for key in keys}
-    for group, node in {"env": cfg.env, "approximator": cfg.approximator, "actor": cfg.get("actor")}.items():
+    groups = {"env": cfg.env, "approximator": cfg.approximator, "actor": cfg.get("actor")}
+    if cfg.get("model") is not None:  # absent from the fingerprints of runs without a model
+        groups["model"] = cfg.model
+    for group, node in groups.items():
         if node is None:
             flat[group] = None
             continue

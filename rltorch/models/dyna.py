@@ -1,0 +1,166 @@
+"""Dyna for the replay learners: a model of the system trained on the run's transitions, and
+imagined transitions from it mixed into every minibatch (deck 000 slide 57, "learn a model of the
+system to generate new data"; Sutton 1990, Dyna; Janner et al. 2019, short model rollouts).
+
+Per learner update, on a replayed minibatch of B real transitions:
+
+1. one model step on the real minibatch (every ``model.train_every`` updates; a learned model);
+2. n = round(``model.dyna_ratio`` B) rows are replaced by imagined transitions: rollouts of
+   ``model.horizon`` steps from the first ceil(n / horizon) replayed observations, actions from
+   the acting policy (exploration included), (z', r) from the model (a random ensemble member per
+   row), never terminating: the plants Dyna is offered for do not terminate.
+
+Before a collected batch enters the buffer, the model predicts it: ``model/observation_rmse`` and
+``model/reward_rmse`` are one-step errors on transitions it has never trained on.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import nn
+
+from rltorch.errors import ConfigError
+from rltorch.models.dynamics import EnsembleDynamics, ExactModel, one_step_error
+
+
+def build_dyna(cfg_model, info, algorithm, name: str) -> Dyna | None:
+    """The Dyna of ``cfg.model`` for ``algorithm`` (``algo=name``; None without a model); one
+    ConfigError where the learner or the env cannot take one."""
+    if cfg_model is None:
+        return None
+    if algorithm.replay_buffer is None or algorithm.discrete_actions:
+        raise ConfigError(
+            f"model={cfg_model.name} needs a continuous-action replay learner (algo=actor_critic_replay or "
+            f"algo=sac); algo={name} is not one"
+        )
+    if info.goal_dim:
+        raise ConfigError(
+            f"model={cfg_model.name}: env {info.name!r} is goal-conditioned; a model of its goals is not "
+            "built yet (drop model=)"
+        )
+    if info.terminates:
+        raise ConfigError(
+            f"model={cfg_model.name}: env {info.name!r} terminates, and imagined transitions never do; "
+            "use a plant that does not terminate (the pendulums, the DC motor, gym_pendulum)"
+        )
+    if cfg_model.name == "exact":
+        if info.model is None or info.state is None:
+            raise ConfigError(
+                f"model=exact needs an env that declares its dynamics and its state box; {info.name!r} does not "
+                "(use model=mlp_ensemble)"
+            )
+        model = ExactModel(info.model, info.state.from_observation, info.state.to_observation)
+    else:
+        model = EnsembleDynamics(
+            info.observation_dim,
+            info.action_dim,
+            ensemble=int(cfg_model.ensemble),
+            hidden=list(cfg_model.hidden),
+        )
+    return Dyna(
+        model,
+        algorithm.acting_policy,
+        ratio=float(cfg_model.dyna_ratio),
+        horizon=int(cfg_model.horizon),
+        lr=float(cfg_model.lr),
+        train_every=int(cfg_model.train_every),
+        observation_key=algorithm.observation_key,
+        reward_scale=1.0 if cfg_model.name != "exact" else algorithm.reward_scale,
+    )
+
+
+class Dyna(nn.Module):
+    """The model, its optimizer, and the mixing of imagined transitions into replayed minibatches."""
+
+    def __init__(
+        self,
+        model: nn.Module,
+        policy: nn.Module,
+        *,
+        ratio: float,
+        horizon: int,
+        lr: float,
+        train_every: int = 1,
+        observation_key: str = "observation",
+        reward_scale: float = 1.0,
+    ):
+        super().__init__()
+        self.model = model
+        self.policy = [policy]  # not a submodule: the learner owns (and checkpoints) it
+        self.ratio, self.horizon, self.train_every = float(ratio), int(horizon), int(train_every)
+        self.observation_key, self.reward_scale = observation_key, float(reward_scale)
+        self.learned = isinstance(model, EnsembleDynamics)
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True) if self.learned else None
+        self.register_buffer("steps", torch.zeros((), dtype=torch.int64))
+        self.errors: dict[str, float] = {}
+        self.last_loss = float("nan")
+
+    def _arrays(self, data: TensorDictBase):
+        key = self.observation_key
+        return (
+            data.get(key),
+            data.get("action"),
+            data.get(("next", key)),
+            data.get(("next", "reward")),
+        )
+
+    def observe(self, data: TensorDictBase) -> None:
+        """One-step errors on freshly collected transitions (before the model trains on them)."""
+        if not self.learned or int(self.steps) > 0:
+            self.errors = one_step_error(self.model, *self._arrays(data))
+
+    def train_model(self, data: TensorDictBase) -> None:
+        if not self.learned:
+            return
+        self.steps += 1
+        if int(self.steps) % self.train_every:
+            return
+        arrays = self._arrays(data)
+        self.model.fit_statistics(*arrays)
+        loss = self.model.loss(*arrays)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self.last_loss = float(loss.detach())
+
+    @torch.no_grad()
+    def imagine(self, data: TensorDictBase, count: int) -> TensorDictBase:
+        """``count`` imagined transitions, in the layout (and with the extra keys) of ``data``'s rows."""
+        key = self.observation_key
+        starts = math.ceil(count / self.horizon)
+        z = data.get(key)[:starts]
+        rows = []
+        for _ in range(self.horizon):
+            acted = self.policy[0](TensorDict({key: z}, batch_size=[z.shape[0]]))
+            u = acted.get("action")
+            next_z, reward = self.model(z, u, sample=True)
+            reward = reward * self.reward_scale
+            rows.append((z, u, next_z, reward))
+            z = next_z
+        z, u, next_z, reward = (torch.cat(parts)[:count] for parts in zip(*rows, strict=True))
+        imagined = data[:count].clone()
+        imagined.set(key, z.to(imagined.get(key).dtype))
+        imagined.set("action", u.to(imagined.get("action").dtype))
+        imagined.set(("next", key), next_z.to(imagined.get(key).dtype))
+        imagined.set(("next", "reward"), reward.to(imagined.get(("next", "reward")).dtype))
+        for flag in ("terminated", "done", "truncated"):
+            if ("next", flag) in imagined.keys(include_nested=True):
+                imagined.set(("next", flag), torch.zeros_like(imagined.get(("next", flag))))
+        return imagined
+
+    def mix(self, data: TensorDictBase) -> TensorDictBase:
+        """The model's step on ``data``, then its first round(ratio B) rows replaced by imagined ones."""
+        self.train_model(data)
+        count = round(self.ratio * data.shape[0])
+        if count == 0 or (self.learned and int(self.steps) < self.train_every):
+            return data
+        return torch.cat([self.imagine(data, count), data[count:]])
+
+    def scalars(self) -> dict[str, float]:
+        values = {f"model/{key}": value for key, value in self.errors.items()}
+        if self.learned and math.isfinite(self.last_loss):
+            values["losses/loss_model"] = self.last_loss
+        return values

@@ -1,0 +1,127 @@
+"""Models of the system for the actor-critics: a learned ensemble, or the env's exact model.
+
+Deck 000 slide 57 ends the actor-critic with "learn a model of the system to generate new data and
+improve gradient updates" (slide 58: model learning for helicopter control). A model here maps an
+observation z and an action u to the next observation and the reward,
+
+    (z', r) = f(z, u),
+
+in the space the replay buffer stores, so that imagined transitions can stand in for real ones
+(:mod:`rltorch.models.dyna`).
+
+- :class:`EnsembleDynamics`: K multilayer perceptrons, each predicting (z' - z, r) from (z, u)
+  with inputs and targets standardised by the statistics of the data it was fitted on, trained by
+  mean squared error on the run's own transitions, each member on its own bootstrap resample of
+  every minibatch (Chua et al. 2018); a prediction is the mean over members, or one random
+  member per row (``sample=True``, the members' spread standing in for the model's uncertainty).
+- :class:`ExactModel`: the env's own ``dynamics`` (its ``state`` key) read through the env's state
+  maps observation -> state -> observation: what a perfect learned model would predict (tests, and
+  the planners' reference).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from rltorch.approximators.normalizer import RunningNorm
+from rltorch.errors import ConfigError
+
+
+class EnsembleDynamics(nn.Module):
+    """f_k(z, u) = (z + D_k, R_k), k = 1..K, where [D_k, R_k] = MLP_k(norm([z, u])) * scale + shift.
+
+    The K members are one batched network (weights [K, in, out], one ``baddbmm`` per layer); the
+    target statistics (of z' - z and r) are fitted by :meth:`fit_statistics` before each step.
+    """
+
+    def __init__(
+        self,
+        observation_dim: int,
+        action_dim: int,
+        *,
+        ensemble: int = 5,
+        hidden: Sequence[int] = (200, 200),
+    ):
+        super().__init__()
+        if int(ensemble) < 1:
+            raise ConfigError(f"model.ensemble must be >= 1, got {ensemble}")
+        hidden = [int(h) for h in hidden]
+        if not hidden or any(h < 1 for h in hidden):
+            raise ConfigError(f"model.hidden must list positive layer sizes, got {hidden}")
+        self.observation_dim, self.action_dim, self.ensemble = (
+            int(observation_dim),
+            int(action_dim),
+            int(ensemble),
+        )
+        sizes = [self.observation_dim + self.action_dim, *hidden, self.observation_dim + 1]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+            bound = fan_in**-0.5
+            self.weights.append(
+                nn.Parameter(torch.empty(self.ensemble, fan_in, fan_out).uniform_(-bound, bound))
+            )
+            self.biases.append(nn.Parameter(torch.zeros(self.ensemble, 1, fan_out)))
+        self.input_norm = RunningNorm(sizes[0], clip=10.0, eps=1e-3)
+        self.target_norm = RunningNorm(sizes[-1], clip=1e6, eps=1e-3)
+
+    @torch.no_grad()
+    def fit_statistics(self, observation, action, next_observation, reward) -> None:
+        """Adds a batch of real transitions to the input and target statistics."""
+        self.input_norm.update(torch.cat([observation, action], -1))
+        self.target_norm.update(torch.cat([next_observation - observation, reward], -1))
+
+    def members(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Standardised predictions [K, B, d + 1] of (z' - z, r) for inputs [B, d], [B, a] (or [K, B, .])."""
+        x = self.input_norm(torch.cat([observation, action.to(observation.dtype)], -1))
+        if x.dim() == 2:
+            x = x.expand(self.ensemble, *x.shape)
+        last = len(self.weights) - 1
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(bias, x, weight)
+            if i < last:
+                x = nn.functional.silu(x)
+        return x
+
+    def loss(self, observation, action, next_observation, reward) -> torch.Tensor:
+        """Mean squared error of the standardised targets, each member on its own bootstrap resample."""
+        rows = observation.shape[0]
+        index = torch.randint(rows, (self.ensemble, rows), device=observation.device)
+        target = self.target_norm(torch.cat([next_observation - observation, reward], -1))
+        prediction = self.members(observation[index], action[index])
+        return (prediction - target[index]).square().mean()
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor, *, sample: bool = False):
+        """(z' [B, d], r [B, 1]): the members' mean, or one random member per row (``sample``)."""
+        out = self.members(observation, action) * self.target_norm.std + self.target_norm.mean
+        if sample:
+            pick = torch.randint(self.ensemble, (observation.shape[0],), device=observation.device)
+            out = out[pick, torch.arange(observation.shape[0], device=observation.device)]
+        else:
+            out = out.mean(0)
+        return observation + out[..., :-1], out[..., -1:]
+
+
+class ExactModel(nn.Module):
+    """z' = to_observation(x'), (x', r) = dynamics(from_observation(z), u): the env's own model."""
+
+    def __init__(self, dynamics, from_observation: nn.Module, to_observation):
+        super().__init__()
+        self.dynamics, self.from_observation, self.to_observation = dynamics, from_observation, to_observation
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor, *, sample: bool = False):
+        state, reward = self.dynamics(self.from_observation(observation), action)
+        return self.to_observation(state).to(observation.dtype), reward.to(observation.dtype)
+
+
+def one_step_error(model: nn.Module, observation, action, next_observation, reward) -> dict[str, float]:
+    """Root mean squared one-step errors of z' (averaged over its entries) and of r."""
+    with torch.no_grad():
+        predicted, predicted_reward = model(observation, action)
+    return {
+        "observation_rmse": float((predicted - next_observation).square().mean().sqrt()),
+        "reward_rmse": float((predicted_reward - reward).square().mean().sqrt()),
+    }

@@ -1,0 +1,191 @@
+"""A model of the system (deck 000 slide 57) and Dyna: the learned ensemble against the torch
+pendulum's exact dynamics, imagined transitions from the exact model against real ones, exact
+resume of a run with a learned model, and the bad inputs."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+
+from rltorch.envs import TorchPendulumEnv
+from rltorch.errors import ConfigError
+from rltorch.models.dynamics import EnsembleDynamics, ExactModel, one_step_error
+from rltorch.training import compose_config, train
+from rltorch.training.parts import build_parts
+
+DDPG_ON_TORCH_PENDULUM = [
+    "experiment=pendulum_actor_critic_replay",
+    "env=pendulum",
+    "env.num_envs=4",
+    "algo.frames_per_batch=8",
+    "algo.learning_starts=64",
+    "logger=quiet",
+]
+
+
+def pendulum_transitions(count: int, seed: int):
+    """Uniform states over the box, uniform torques: (z, u, z', r) of TorchPendulumEnv's dynamics."""
+    generator = torch.Generator().manual_seed(seed)
+    space = TorchPendulumEnv.state_space()
+    low, high = space.low, space.high
+    state = low + (high - low) * torch.rand(count, 2, generator=generator)
+    action = 4 * torch.rand(count, 1, generator=generator) - 2
+    env = TorchPendulumEnv(batch_size=1, seed=0)
+    next_state, reward = env.dynamics(state, action)
+    return space.to_observation(state), action, space.to_observation(next_state), reward
+
+
+def test_the_ensemble_recovers_the_torch_pendulums_dynamics_from_random_transitions():
+    """3 x (64, 64) members, 600 Adam steps on 4,000 random transitions: on 2,000 others the one-step
+    RMSE of z' = (cos, sin, thetadot)' is under 0.06 (predicting z' = z: 0.34) and of r under 0.3
+    (the rewards' spread: 3.5); the exact model's is float round-off."""
+    torch.manual_seed(0)
+    train_data, test_data = pendulum_transitions(4000, 1), pendulum_transitions(2000, 2)
+    model = EnsembleDynamics(3, 1, ensemble=3, hidden=(64, 64))
+    model.fit_statistics(*train_data)
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    for _ in range(600):
+        index = torch.randint(4000, (256,))
+        loss = model.loss(*(array[index] for array in train_data))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    errors = one_step_error(model, *test_data)
+    unchanged = float((test_data[2] - test_data[0]).square().mean().sqrt())
+    assert unchanged > 0.3 and float(test_data[3].std()) > 3
+    assert errors["observation_rmse"] < 0.06, errors
+    assert errors["reward_rmse"] < 0.3, errors
+    space = TorchPendulumEnv.state_space()
+    exact = ExactModel(TorchPendulumEnv(batch_size=1).dynamics, space.from_observation, space.to_observation)
+    assert one_step_error(exact, *test_data)["observation_rmse"] < 1e-5
+
+
+def test_an_ensemble_member_sample_is_one_members_prediction():
+    model = EnsembleDynamics(3, 1, ensemble=4, hidden=(8,))
+    z, u = torch.randn(50, 3), torch.randn(50, 1)
+    members = model.members(z, u) * model.target_norm.std + model.target_norm.mean
+    torch.manual_seed(3)
+    sampled, _ = model(z, u, sample=True)
+    torch.manual_seed(3)
+    pick = torch.randint(4, (50,))
+    assert torch.allclose(sampled, z + members[pick, torch.arange(50), :3], atol=1e-6)
+    mean, reward = model(z, u)
+    assert torch.allclose(mean, z + members.mean(0)[:, :3], atol=1e-6) and reward.shape == (50, 1)
+
+
+@pytest.mark.slow
+def test_imagined_transitions_from_the_exact_model_give_the_updates_of_real_ones():
+    """With sigma = 0 the acting policy is the actor, so transitions imagined from model=exact at
+    the replayed observations are the real ones: the same DDPG update (parameters equal)."""
+    cfg = compose_config(
+        [
+            *DDPG_ON_TORCH_PENDULUM,
+            "model=exact",
+            "model.dyna_ratio=1.0",
+            "algo.exploration.start=0",
+            "algo.exploration.end=0",
+            "algo.exploration.random_prob=0",
+        ]
+    )
+    parts = build_parts(cfg, env_seed=0)
+    algorithm = parts.algorithm
+    with torch.no_grad():
+        rollout = parts.env.rollout(16, algorithm.acting_policy)
+    real = algorithm.transitions(rollout)
+    imagined = algorithm.dyna.imagine(real, real.shape[0])
+    for key in ("observation", "action", ("next", "observation"), ("next", "reward")):
+        assert torch.allclose(imagined.get(key), real.get(key), atol=1e-5), key
+    assert not imagined.get(("next", "terminated")).any()
+
+    with_model, without = algorithm, copy.deepcopy(algorithm)
+    without.dyna = None
+    with_model.update(with_model.prepare(real.clone()))
+    without.update(without.prepare(real.clone()))
+    for (name, a), (_, b) in zip(
+        with_model.loss.named_parameters(), without.loss.named_parameters(), strict=True
+    ):
+        assert torch.allclose(a, b, atol=1e-5), name
+
+
+@pytest.mark.slow
+def test_a_run_with_a_learned_model_logs_its_error_and_resumes_exactly(tmp_path, monkeypatch):
+    """Killed at its second checkpoint (step 512, the first at 256 kept), the resumed run equals
+    the whole one: the model, its statistics, its optimizer and its step count are checkpointed."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from rltorch.training import checkpoint as ckpt
+
+    overrides = [
+        *DDPG_ON_TORCH_PENDULUM,
+        "model=mlp_ensemble",
+        "model.hidden=[32,32]",
+        "model.ensemble=2",
+        "eval.every=256",
+        "eval.episodes=4",
+        "checkpoint.every=256",
+        "logger.tensorboard=true",
+        "logger.scalars_every=128",
+    ]
+    whole = train(compose_config([*overrides, "train.total_steps=512"]), tmp_path / "whole")
+    events = EventAccumulator(str(tmp_path / "whole" / "tensorboard"))
+    events.Reload()
+    rmse = [e.value for e in events.Scalars("model/observation_rmse")]
+    assert rmse and all(0 < value < 10 for value in rmse)
+    assert "losses/loss_model" in events.Tags()["scalars"]
+
+    save, calls = ckpt.save_checkpoint, []
+
+    def dies_on_the_second(path, state):
+        calls.append(path)
+        if len(calls) == 2:
+            raise KeyboardInterrupt("killed")
+        return save(path, state)
+
+    monkeypatch.setattr(ckpt, "save_checkpoint", dies_on_the_second)
+    cfg = compose_config([*overrides, "train.total_steps=512"])
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, tmp_path / "resumed")
+    monkeypatch.setattr(ckpt, "save_checkpoint", save)
+    resumed = train(cfg, tmp_path / "resumed", resume=True)
+
+    def values(summary):
+        return [(h["env_steps"], h["return_mean"]) for h in summary["eval_history"]]
+
+    assert values(resumed) == values(whole) and resumed["segments"] == 2
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (
+            ["model=mlp_ensemble"],
+            r"model=mlp_ensemble needs a continuous-action replay learner .* algo=approx_q",
+        ),
+        (
+            ["experiment=pendulum_actor_critic_replay", "model=exact"],
+            r"model=exact needs an env that declares its dynamics .* 'gym_pendulum' does not",
+        ),
+        (
+            ["experiment=pendulum_actor_critic_replay", "env=cartpole", "model=mlp_ensemble"],
+            r"env 'cartpole' terminates",
+        ),
+        (
+            ["experiment=pendulum_actor_critic_replay", "model=mlp_ensemble", "model.dyna_ratio=-0.1"],
+            r"model.dyna_ratio must be in \[0, 1\], got -0.1",
+        ),
+        (
+            ["experiment=pendulum_actor_critic_replay", "model=mlp_ensemble", "model.hidden=[0]"],
+            r"model.hidden must be >= 1, got 0",
+        ),
+        (
+            ["experiment=pendulum_actor_critic_replay", "model=mlp_ensemble", "model.name=gp"],
+            r"model.name='gp' is not one of \['mlp_ensemble', 'exact'\]",
+        ),
+    ],
+)
+def test_a_model_where_it_cannot_work_is_one_clear_error(tmp_path, overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        train(compose_config([*overrides, "logger=quiet"]), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
