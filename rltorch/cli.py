@@ -16,6 +16,7 @@ import json
 import logging
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import hydra
@@ -64,13 +65,25 @@ def train(cfg: DictConfig) -> dict | float:
     run_dir = HydraConfig.get().runtime.output_dir
     from rltorch.training import train as train_run  # torch and TorchRL load here, after composition
     from rltorch.training.app import objective_value
+    from rltorch.training.signals import Preempted, hand_on, in_scheduled_job
 
     fresh = not cfg.resume and only_hydra_files(run_dir)
+    requeued = not cfg.resume and in_scheduled_job() and (Path(run_dir) / "config.yaml").is_file()
+    if requeued:
+        log.info("requeued job: continuing the run in %s", run_dir)
     try:
         if cfg.resume:
             cfg = resumed_config(cfg)
-        summary = train_run(cfg, run_dir, resume=bool(cfg.resume))
+        summary = train_run(cfg, run_dir, resume=bool(cfg.resume) or requeued)
         value = objective_value(summary, cfg.objective) if cfg.get("objective") else None
+    except Preempted as stop:
+        print(
+            f"stopped: {stop.name} at step {stop.step}, checkpoint {stop.checkpoint} written "
+            f"{time.monotonic() - stop.received_at:.2f} s after the signal; continue with resume={run_dir}",
+            file=sys.stderr,
+            flush=True,
+        )
+        hand_on(stop)
     except ConfigError as error:
         if fresh and only_hydra_files(run_dir):
             shutil.rmtree(run_dir, ignore_errors=True)  # a bad input leaves no half-made run directory

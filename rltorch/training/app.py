@@ -30,6 +30,7 @@ from rltorch.training.rundir import (
     write_json_atomic,
     write_text_atomic,
 )
+from rltorch.training.signals import StopSignals
 from rltorch.training.state import restore
 from rltorch.training.trackers import Tracker, check_tracker
 from rltorch.training.trainer import Trainer
@@ -129,9 +130,14 @@ def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
 
     ``run_dir`` receives ``config.yaml``, ``tensorboard/``, ``checkpoints/`` and ``summary.json``.
     A fresh run refuses a directory that already holds one. Divergence (a non-finite loss or
-    parameter) ends the run cleanly with ``diverged: true``.
+    parameter) ends the run cleanly with ``diverged: true``. SIGTERM, SIGUSR1 or SIGUSR2 stop it at
+    the next batch boundary with a checkpoint: :class:`~rltorch.training.signals.Preempted`.
     """
-    cfg = _as_config(cfg)
+    with StopSignals() as stop:
+        return _train(_as_config(cfg), run_dir, resume, stop)
+
+
+def _train(cfg: DictConfig, run_dir, resume: bool, stop: StopSignals) -> dict:
     run_dir = Path(run_dir).absolute()
     summary_path = run_dir / SUMMARY_FILE
     check_config(cfg)
@@ -162,12 +168,14 @@ def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)  # only once the config has built: a bad input leaves nothing
     lock = lock_run_directory(run_dir)
     try:
-        return _train_locked(cfg, run_dir, state, parts, counters, eval_history, resume)
+        return _train_locked(cfg, run_dir, state, parts, counters, eval_history, resume, stop)
     finally:
         lock.close()
 
 
-def _train_locked(cfg, run_dir: Path, state, parts, counters: Counters, eval_history, resume: bool) -> dict:
+def _train_locked(
+    cfg, run_dir: Path, state, parts, counters: Counters, eval_history, resume: bool, stop: StopSignals
+) -> dict:
     saved = cfg.copy()
     with open_dict(saved):
         saved.resume = None
@@ -193,7 +201,7 @@ def _train_locked(cfg, run_dir: Path, state, parts, counters: Counters, eval_his
     if step == 0:
         logger.text("config", config_markdown(cfg))
     try:
-        summary = Trainer(cfg, run_dir, parts, logger, counters, eval_history).run(state)
+        summary = Trainer(cfg, run_dir, parts, logger, counters, eval_history, stop).run(state)
     except BaseException:
         if tracker is not None:
             tracker.abandon()

@@ -14,14 +14,19 @@ Tags (x axis: env steps):
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import shutil
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
+
+from rltorch.errors import ConfigError
+from rltorch.training.rundir import disk_cause, write_failure
 
 log = logging.getLogger("rltorch.train")
 
@@ -65,6 +70,17 @@ def _after_the_newest_event_file(directory: Path) -> None:
             time.sleep(wait)
 
 
+def _quiet_event_writer_thread(args) -> None:
+    """TensorBoard's writer thread re-raises a failed write, which threading prints as a traceback;
+    the run reports that error itself, once (:meth:`RunLogger.events`)."""
+    if type(args.thread).__name__ == "_AsyncWriterThread" and disk_cause(args.exc_value) is not None:
+        return
+    _previous_excepthook(args)
+
+
+_previous_excepthook = threading.excepthook
+
+
 class RunLogger:
     """A ``SummaryWriter`` (or nothing, with ``tensorboard=False``), an optional experiment tracker
     (:class:`~rltorch.training.trackers.Tracker`: the same tags at the same steps) and a tqdm bar."""
@@ -85,9 +101,11 @@ class RunLogger:
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            directory = Path(run_dir) / "tensorboard"
-            _after_the_newest_event_file(directory)
-            self.writer = SummaryWriter(str(directory), purge_step=purge_step)
+            self.events_dir = Path(run_dir) / "tensorboard"
+            _after_the_newest_event_file(self.events_dir)
+            threading.excepthook = _quiet_event_writer_thread
+            with self.events():
+                self.writer = SummaryWriter(str(self.events_dir), purge_step=purge_step)
         if progress is None:
             progress = sys.stdout.isatty()
         self.bar = None
@@ -104,10 +122,24 @@ class RunLogger:
             )
         self.quiet = not progress
 
+    @contextlib.contextmanager
+    def events(self):
+        """A failed TensorBoard write (a full disk, the file size limit) as one ConfigError naming
+        the event directory; the files written before stay readable."""
+        try:
+            yield
+        except (OSError, RuntimeError) as error:
+            cause = disk_cause(error)
+            if cause is None:
+                raise
+            files = sorted(self.events_dir.glob("events.out.tfevents.*"))
+            raise write_failure(files[-1] if files else self.events_dir, cause) from None
+
     def scalars(self, values: dict[str, float], step: int) -> None:
         if self.writer is not None:
-            for tag, value in values.items():
-                self.writer.add_scalar(tag, value, step)
+            with self.events():
+                for tag, value in values.items():
+                    self.writer.add_scalar(tag, value, step)
         if self.tracker is not None:
             for tag, value in values.items():
                 self.tracker.add("scalar", tag, value, step)
@@ -116,13 +148,15 @@ class RunLogger:
         for name, parameter in module.named_parameters():
             values = parameter.detach().cpu()
             if self.writer is not None:
-                self.writer.add_histogram(f"{prefix}/{name}", values, step)
+                with self.events():
+                    self.writer.add_histogram(f"{prefix}/{name}", values, step)
             if self.tracker is not None:
                 self.tracker.add("histogram", f"{prefix}/{name}", values.numpy().copy(), step)
 
     def image(self, tag: str, image: np.ndarray, step: int) -> None:
         if self.writer is not None:
-            self.writer.add_image(tag, image, step, dataformats="HWC")
+            with self.events():
+                self.writer.add_image(tag, image, step, dataformats="HWC")
         if self.tracker is not None:
             self.tracker.add("image", tag, image, step)
 
@@ -132,13 +166,17 @@ class RunLogger:
             self.tracker.add("video", tag, frames, step, fps=fps)
         if self.writer is not None:
             try:
-                self.writer.add_video(tag, frames[None], step, fps=fps)
+                with self.events():
+                    self.writer.add_video(tag, frames[None], step, fps=fps)
+            except ConfigError:
+                raise
             except Exception as error:  # a missing / incompatible moviepy must not stop a run
                 log.warning("video %s not written: %s", tag, error)
 
     def text(self, tag: str, text: str, step: int = 0) -> None:
         if self.writer is not None:
-            self.writer.add_text(tag, text, step)
+            with self.events():
+                self.writer.add_text(tag, text, step)
 
     def advance(self, steps: int, **postfix) -> None:
         if self.bar is not None:
@@ -163,7 +201,8 @@ class RunLogger:
         """Events written so far reach the disk and the tracker (before a checkpoint: a kill then
         loses nothing it covers)."""
         if self.writer is not None:
-            self.writer.flush()
+            with self.events():
+                self.writer.flush()
         if self.tracker is not None:
             self.tracker.commit()
 
@@ -172,7 +211,8 @@ class RunLogger:
         if self.bar is not None:
             self.bar.close()
         if self.writer is not None:
-            self.writer.flush()
-            self.writer.close()
+            with self.events():
+                self.writer.flush()
+                self.writer.close()
         if self.tracker is not None:
             self.tracker.close(finished=True)

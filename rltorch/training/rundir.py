@@ -8,8 +8,11 @@ version intact.
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import resource
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -32,15 +35,77 @@ def atomic_write(path: Path, write: Callable, *, binary: bool = True) -> Path:
             file.flush()
             os.fsync(file.fileno())
         os.replace(tmp, path)
+        directory_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(directory_fd)
+        finally:
+            os.close(directory_fd)
+    except (OSError, RuntimeError) as error:  # torch.save reports a failed write as a RuntimeError
+        cause = disk_cause(error)
+        if cause is None:
+            raise
+        written = tmp.stat().st_size if tmp.exists() else 0
+        raise write_failure(path, cause, needed=max(written, _sibling_size(path))) from None
     finally:
         if tmp.exists():
             tmp.unlink()
-    directory_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(directory_fd)
-    finally:
-        os.close(directory_fd)
     return path
+
+
+DISK_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES, errno.EPERM)
+
+
+def disk_cause(error: BaseException) -> OSError | None:
+    """The OSError (full disk or quota, file size limit, read-only or unwritable) behind ``error`` (itself, or what it was raised from)."""
+    seen = 0
+    while error is not None and seen < 8:
+        if isinstance(error, OSError) and error.errno in DISK_ERRORS:
+            return error
+        error, seen = error.__cause__ or error.__context__, seen + 1
+    return None
+
+
+def _sibling_size(path: Path) -> int:
+    """The size of ``path`` or, where it is new, of the largest file beside it with its suffix."""
+    if path.is_file():
+        return path.stat().st_size
+    sizes = [p.stat().st_size for p in path.parent.glob(f"*{path.suffix}") if p.is_file()]
+    return max(sizes, default=0)
+
+
+def _size(count: int) -> str:
+    for unit in ("bytes", "KiB", "MiB", "GiB"):
+        if count < 1024 or unit == "GiB":
+            return f"{count:.0f} {unit}" if unit == "bytes" else f"{count:.1f} {unit}"
+        count /= 1024
+    return f"{count} bytes"
+
+
+def write_failure(path: Path, error: OSError, *, needed: int = 0) -> ConfigError:
+    """One line: the path that could not be written, why, what to free or change, and how to continue."""
+    path = Path(path)
+    code = error.errno
+    directory = next((p for p in path.parents if p.is_dir()), Path("/"))
+    if code in (errno.ENOSPC, errno.EDQUOT):
+        free = shutil.disk_usage(directory).free
+        need = f"at least {_size(needed)}" if needed else "space"
+        where = "within your quota" if code == errno.EDQUOT else "on the filesystem"
+        remedy = f"free {need} {where} of {directory} ({_size(free)} free now)"
+    elif code == errno.EFBIG:
+        limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+        shown = "unlimited" if limit == resource.RLIM_INFINITY else _size(limit)
+        remedy = f"raise the file size limit (ulimit -f, now {shown})" + (
+            f" above {_size(needed)}" if needed else ""
+        )
+    else:
+        remedy = f"make {directory} writable (or move the run directory and resume it there)"
+    run_dir = next((p for p in path.parents if (p / CONFIG_FILE).is_file()), None)
+    after = (
+        f"then continue with resume={run_dir} (what it wrote before is intact)"
+        if run_dir is not None
+        else "then start the run again"
+    )
+    return ConfigError(f"cannot write {path}: {os.strerror(code)}; {remedy}, {after}")
 
 
 def write_text_atomic(path: Path, text: str) -> None:

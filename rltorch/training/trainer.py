@@ -40,8 +40,12 @@ log = logging.getLogger("rltorch.train")
 class Trainer:
     """One run's mutable state and its loop."""
 
-    def __init__(self, cfg, run_dir: Path, parts: Parts, logger: RunLogger, counters: Counters, eval_history):
+    def __init__(
+        self, cfg, run_dir: Path, parts: Parts, logger: RunLogger, counters: Counters, eval_history, stop=None
+    ):
         self.cfg, self.run_dir, self.parts, self.logger = cfg, run_dir, parts, logger
+        self.stop = stop  # a StopSignals: a signal noted there stops the run at the next batch boundary
+        self.saved: tuple[int, Path] | None = None  # the step and path of the newest checkpoint written
         self.algorithm = parts.algorithm
         self.counters, self.eval_history = counters, eval_history
         self.unit = self.algorithm.step_unit
@@ -111,6 +115,8 @@ class Trainer:
                 if self.step >= self.budget or self.stopped or algorithm.finished:
                     break
                 self.call("save", previous)
+                if self.stop is not None and self.stop.signum is not None:
+                    raise self.preempt()
             if collector is not None:
                 self.final_collection = self.collection_state(collector)  # for the final checkpoint
             self.collector = None
@@ -229,7 +235,14 @@ class Trainer:
         directory = self.run_dir / CHECKPOINT_DIR
         path = ckpt.save_checkpoint(ckpt.checkpoint_path(directory, self.step), self.state())
         ckpt.prune_checkpoints(directory, self.cfg.checkpoint.keep)
+        self.saved = (self.step, path)
         return path
+
+    def preempt(self):
+        """The checkpoint of this batch boundary (unless the checkpoint hook just wrote it), as the
+        :class:`~rltorch.training.signals.Preempted` the run stops with."""
+        path = self.saved[1] if self.saved is not None and self.saved[0] == self.step else self.save()
+        return self.stop.preempted(self.step, path)
 
     # -- the end --------------------------------------------------------------------------------
     def finish(self) -> dict:
