@@ -12,7 +12,6 @@ runs; one task here, so the strata are the group's runs). ``scripts/report.py`` 
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,16 +59,17 @@ def find_runs(paths) -> list[Path]:
 
 
 def load_run_record(path: Path, tags: tuple[str, ...]) -> RunRecord:
-    from omegaconf import OmegaConf
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     from rltorch.training.logging import flatten_config
+    from rltorch.training.rundir import read_run_config, read_summary
 
-    config = flatten_config(OmegaConf.load(path / "config.yaml"))
-    summary = json.loads((path / "summary.json").read_text())
+    summary = read_summary(path / "summary.json")
+    config = flatten_config(read_run_config(path / "config.yaml"))
     record = RunRecord(path, config, summary)
     events_dir = path / "tensorboard"
     if events_dir.is_dir():
+        check_event_files(events_dir)
         events = EventAccumulator(str(events_dir), size_guidance={"scalars": 0})
         events.Reload()
         available = set(events.Tags().get("scalars", []))
@@ -93,6 +93,19 @@ def load_run_record(path: Path, tags: tuple[str, ...]) -> RunRecord:
         if tag not in record.scalars and tag.startswith("judged/") and judged.get(key) is not None:
             record.scalars[tag] = (np.array([summary["env_steps"]], float), np.array([judged[key]], float))
     return record
+
+
+def check_event_files(directory: Path) -> None:
+    """Each non-empty ``events.out.tfevents.*`` file must open with a readable record (one a kill
+    truncated at its end is fine: TensorBoard reads up to the cut); else one ConfigError naming it."""
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+
+    for path in sorted(directory.glob("events.out.tfevents.*")):
+        if path.stat().st_size and next(iter(EventFileLoader(str(path)).Load()), None) is None:
+            raise ConfigError(
+                f"report: {path} is not a readable TensorBoard event file (corrupt); move it out of the "
+                f"run directory to report the rest"
+            )
 
 
 def group_runs(records: list[RunRecord]) -> dict[str, list[RunRecord]]:

@@ -108,6 +108,40 @@ def write_failure(path: Path, error: OSError, *, needed: int = 0) -> ConfigError
     return ConfigError(f"cannot write {path}: {os.strerror(code)}; {remedy}, {after}")
 
 
+SUMMARY_KEYS = ("env_steps", "eval_history", "wall_time_s")  # what readers of summary.json rely on
+
+
+def read_run_config(path: Path):
+    """A run's ``config.yaml`` as an OmegaConf node; a missing, corrupt or foreign file is one
+    ConfigError naming it."""
+    from omegaconf import DictConfig, OmegaConf
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{str(path.parent)!r} is not an rltorch run directory: {path} does not exist")
+    try:
+        loaded = OmegaConf.load(path)
+    except Exception as error:
+        first = str(error).splitlines()[0] if str(error) else ""
+        raise ConfigError(f"{path} is unreadable (not YAML: {type(error).__name__}: {first})") from None
+    if not isinstance(loaded, DictConfig) or not all(key in loaded for key in ("algo", "env")):
+        raise ConfigError(f"{path} is not an rltorch run config (no algo and env sections)")
+    return loaded
+
+
+def read_summary(path: Path) -> dict:
+    """A run's ``summary.json``; a corrupt or foreign file is one ConfigError naming it."""
+    path = Path(path)
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ConfigError(f"{path} is unreadable (not JSON: {type(error).__name__}: {error})") from None
+    missing = [key for key in SUMMARY_KEYS if not isinstance(summary, dict) or key not in summary]
+    if missing:
+        raise ConfigError(f"{path} is not an rltorch run summary (no {missing[0]!r})")
+    return summary
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     """:func:`atomic_write` of ``text``; an unchanged file is left as it is (its mtime too)."""
     if path.is_file() and path.read_text() == text:

@@ -16,7 +16,7 @@ from rltorch.training import checkpoint as ckpt
 from rltorch.training.config import typed_config
 from rltorch.training.metrics import Counters
 from rltorch.training.parts import Parts, build_parts
-from rltorch.training.rundir import CHECKPOINT_DIR, CONFIG_FILE
+from rltorch.training.rundir import CHECKPOINT_DIR, CONFIG_FILE, read_run_config
 
 
 def fingerprint(cfg) -> dict[str, object]:
@@ -87,9 +87,7 @@ def restore_policy(parts: Parts, state: dict, path: Path, cfg) -> dict:
 def load_run_config(run_dir: str | Path) -> DictConfig:
     """The config a run directory was started with (``<run_dir>/config.yaml``), typed by the schemas."""
     path = Path(run_dir) / CONFIG_FILE
-    if not path.is_file():
-        raise ConfigError(f"{str(run_dir)!r} is not an rltorch run directory: {path} does not exist")
-    return typed_config(OmegaConf.load(path), str(path))
+    return typed_config(read_run_config(path), str(path))
 
 
 def load_run(run_dir: str | Path, *, best: bool = False) -> tuple[DictConfig, Parts]:
