@@ -160,6 +160,29 @@ def test_a_stop_signal_mid_run_writes_a_checkpoint_exits_and_resume_equals_the_u
 
 @pytest.mark.slow
 @pytest.mark.subprocess
+def test_a_signal_to_every_process_of_the_job_stops_an_async_collector_run_cleanly(tmp_path):
+    """A scheduler signals the whole job: the async collector's worker ignores SIGUSR1 and the
+    main process stops the run with its checkpoint; resume completes it (async copies restart, so
+    the values are not compared)."""
+    run_dir = tmp_path / "run"
+    process = start_script(
+        *RUN, "collector.backend=async", f"hydra.run.dir={run_dir}", start_new_session=True
+    )
+    try:
+        wait_for_checkpoint(process, run_dir)
+        os.killpg(process.pid, signal.SIGUSR1)
+        _, stderr = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert process.returncode == 128 + signal.SIGUSR1, stderr
+    assert "Traceback" not in stderr and STOPPED.match(stderr.strip().splitlines()[-1]), stderr
+    summary = train(load_run_config(run_dir), run_dir, resume=True)
+    assert (summary["env_steps"], summary["segments"]) == (1024, 2)
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
 def test_submitit_requeues_a_signalled_job_and_the_requeued_job_continues_its_run_directory(
     tmp_path, reference
 ):

@@ -8,6 +8,8 @@ trajectory pool and the weight-sync schemes), through :mod:`rltorch.compat`.
 from __future__ import annotations
 
 import functools
+import multiprocessing
+import signal
 
 import torch
 from tensordict import TensorDict
@@ -44,7 +46,9 @@ def build_collector(cfg, parts, *, random_frames: int):
     if backend == "async":
         from torchrl.collectors import AsyncCollector
 
-        make_env = functools.partial(build_env, cfg.env, seed=parts.env_seed, **env_kwargs)
+        make_env = functools.partial(
+            _in_worker, functools.partial(build_env, cfg.env, seed=parts.env_seed, **env_kwargs)
+        )
         return AsyncCollector(
             make_env,
             algorithm.acting_policy,
@@ -53,6 +57,16 @@ def build_collector(cfg, parts, *, random_frames: int):
             **common,
         )
     return _ray_collector(cfg, parts, env_kwargs, common)
+
+
+def _in_worker(make_env, **kwargs):
+    """``make_env()``; in a collector worker process, SIGUSR1 and SIGUSR2 are ignored first: a
+    scheduler signals every process of the job, and the main process stops the run
+    (:mod:`rltorch.training.signals`), shutting the worker down itself."""
+    if multiprocessing.parent_process() is not None:
+        for signum in (signal.SIGUSR1, signal.SIGUSR2):
+            signal.signal(signum, signal.SIG_IGN)
+    return make_env(**kwargs)
 
 
 def _ray_collector(cfg, parts, env_kwargs: dict, common: dict):
