@@ -158,6 +158,43 @@ def test_a_stop_signal_mid_run_writes_a_checkpoint_exits_and_resume_equals_the_u
     assert_same_run(run_dir, summary, reference(algo))
 
 
+FETCH = [
+    "logger=quiet",
+    "experiment=fetch_reach",
+    "approximator.hidden=[64,64]",
+    "actor.hidden=[64,64]",
+    "train.total_steps=1200",
+    "eval.every=0",
+    "eval.episodes=2",
+    "checkpoint.every=200",
+]
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+@pytest.mark.mujoco
+def test_sigterm_mid_fetch_reach_her_run_then_resume_equals_the_uninterrupted_run(tmp_path):
+    """FetchReach + HER (async worker, MuJoCo state, HER buffer): the stopped run's resume ends with
+    the uninterrupted run's updates, evaluation and parameters."""
+    run_dir = tmp_path / "run"
+    process = start_script(*FETCH, f"hydra.run.dir={run_dir}")
+    try:
+        wait_for_checkpoint(process, run_dir)
+        os.kill(process.pid, signal.SIGTERM)
+        _, stderr = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 128 + signal.SIGTERM, stderr
+    stopped = STOPPED.match(stderr.strip().splitlines()[-1])
+    assert stopped and int(stopped.group(2)) < 1200, stderr
+    summary = train(compose_config(FETCH), run_dir, resume=True)
+    expected = train(compose_config(FETCH), tmp_path / "reference")
+    for key in ("env_steps", "updates", "episodes", "eval"):
+        assert summary[key] == expected[key], key
+    assert_same_parameters(summary["final_checkpoint"], expected["final_checkpoint"])
+
+
 @pytest.mark.slow
 @pytest.mark.subprocess
 def test_a_signal_to_every_process_of_the_job_stops_an_async_collector_run_cleanly(tmp_path):

@@ -50,7 +50,10 @@ class StopSignals:
     def __enter__(self) -> StopSignals:
         if threading.current_thread() is threading.main_thread():
             for signum in STOP_SIGNALS:
-                self.previous[signum] = signal.signal(signum, self._note)
+                self.previous[signum] = signal.signal(signum, signal.SIG_IGN)
+            _start_helpers_ignoring_them()
+            for signum in STOP_SIGNALS:
+                signal.signal(signum, self._note)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -59,6 +62,15 @@ class StopSignals:
 
     def preempted(self, step: int, checkpoint) -> Preempted:
         return Preempted(self.signum, step, checkpoint, self.received_at, self.previous.get(self.signum))
+
+
+def _start_helpers_ignoring_them() -> None:
+    """multiprocessing's resource tracker, started now, inherits the ignored stop signals: a
+    scheduler signals every process of the job, and a tracker killed by SIGUSR1 is relaunched with
+    a screen of KeyErrors for the shared memory it no longer knows (it ignores SIGTERM itself)."""
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
 
 
 def hand_on(stop: Preempted) -> None:
