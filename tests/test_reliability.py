@@ -512,43 +512,69 @@ def _truncate(path: Path) -> None:
 
 
 BAD_RUN_FILES = [  # (what is done to a copy of a finished run, the file named, the message)
-    (
+    pytest.param(
         lambda d: (d / "config.yaml").unlink(),
         "config.yaml",
         r"is not an rltorch run directory: .+ does not exist",
+        id="no config.yaml",
     ),
-    (lambda d: _corrupt(d / "config.yaml"), "config.yaml", r"is unreadable \(not YAML: UnicodeDecodeError"),
-    (
+    pytest.param(
+        lambda d: _corrupt(d / "config.yaml"),
+        "config.yaml",
+        r"is unreadable \(not YAML: UnicodeDecodeError",
+        id="corrupt config.yaml",
+    ),
+    pytest.param(
         lambda d: (d / "config.yaml").write_text("model: resnet\n"),
         "config.yaml",
         "is not an rltorch run config",
+        id="foreign config.yaml",
     ),
-    (lambda d: (d / "config.yaml").write_text("- 1\n"), "config.yaml", "is not an rltorch run config"),
-    (lambda d: shutil.rmtree(d / "checkpoints"), "", "holds no checkpoint"),
-    (
+    pytest.param(
+        lambda d: (d / "config.yaml").write_text("- 1\n"),
+        "config.yaml",
+        "is not an rltorch run config",
+        id="config.yaml a list",
+    ),
+    pytest.param(lambda d: shutil.rmtree(d / "checkpoints"), "", "holds no checkpoint", id="no checkpoint"),
+    pytest.param(
         lambda d: _truncate(ckpt.latest_checkpoint(d / "checkpoints")),
         "checkpoints/step_",
         r"unreadable \(truncated, corrupt or not an rltorch checkpoint\)",
+        id="truncated checkpoint",
     ),
 ]
 BAD_REPORT_FILES = [
     *BAD_RUN_FILES[:4],
-    (lambda d: _corrupt(d / "summary.json"), "summary.json", r"is unreadable \(not JSON: UnicodeDecodeError"),
-    (
+    pytest.param(
+        lambda d: _corrupt(d / "summary.json"),
+        "summary.json",
+        r"is unreadable \(not JSON: UnicodeDecodeError",
+        id="binary summary.json",
+    ),
+    pytest.param(
         lambda d: (d / "summary.json").write_text('{"env_st'),
         "summary.json",
         r"is unreadable \(not JSON: JSONDecodeError",
+        id="cut summary.json",
     ),
-    (
+    pytest.param(
         lambda d: (d / "summary.json").write_text('{"accuracy": 1}'),
         "summary.json",
         "is not an rltorch run summary",
+        id="foreign summary.json",
     ),
-    (lambda d: (d / "summary.json").write_text("[1]"), "summary.json", "is not an rltorch run summary"),
-    (
+    pytest.param(
+        lambda d: (d / "summary.json").write_text("[1]"),
+        "summary.json",
+        "is not an rltorch run summary",
+        id="summary.json a list",
+    ),
+    pytest.param(
         lambda d: [p.write_bytes(b"garbage" * 100) for p in (d / "tensorboard").glob("events.*")],
         "tensorboard/events.out.tfevents.",
         "is not a readable TensorBoard event file",
+        id="corrupt event file",
     ),
 ]
 
