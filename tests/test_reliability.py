@@ -306,7 +306,7 @@ def test_a_second_signal_during_the_checkpoint_write_is_counted_and_the_write_co
     monkeypatch.setattr(torch, "save", interrupted_save)
     stop = stop_in_process(monkeypatch, run_dir)
     monkeypatch.setattr(torch, "save", save)
-    assert (stop.name, stop.step) == ("SIGTERM", 704)
+    assert (stop.name, stop.step, stop.repeats) == ("SIGTERM", 704, 2)
     assert stop.checkpoint == ckpt.checkpoint_path(run_dir / "checkpoints", 704)
     assert ckpt.load_checkpoint(stop.checkpoint)["counters"]["env_steps"] == 704
     assert ckpt.checkpoint_path(run_dir / "checkpoints", 512).read_bytes() == seen["previous"]

@@ -72,13 +72,17 @@ def _after_the_newest_event_file(directory: Path) -> None:
 
 def _quiet_event_writer_thread(args) -> None:
     """TensorBoard's writer thread re-raises a failed write, which threading prints as a traceback;
-    the run reports that error itself, once (:meth:`RunLogger.events`)."""
+    the run reports that error itself, once (:meth:`RunLogger.events`). Other threads' exceptions
+    go to the hook that was there before."""
     if type(args.thread).__name__ == "_AsyncWriterThread" and disk_cause(args.exc_value) is not None:
         return
-    _previous_excepthook(args)
+    _quiet_event_writer_thread.previous(args)
 
 
-_previous_excepthook = threading.excepthook
+def _silence_event_writer_failures() -> None:
+    if threading.excepthook is not _quiet_event_writer_thread:
+        _quiet_event_writer_thread.previous = threading.excepthook
+        threading.excepthook = _quiet_event_writer_thread
 
 
 class RunLogger:
@@ -103,7 +107,7 @@ class RunLogger:
 
             self.events_dir = Path(run_dir) / "tensorboard"
             _after_the_newest_event_file(self.events_dir)
-            threading.excepthook = _quiet_event_writer_thread
+            _silence_event_writer_failures()
             with self.events():
                 self.writer = SummaryWriter(str(self.events_dir), purge_step=purge_step)
         if progress is None:
@@ -125,7 +129,7 @@ class RunLogger:
     @contextlib.contextmanager
     def events(self):
         """A failed TensorBoard write (a full disk, the file size limit) as one ConfigError naming
-        the event directory; the files written before stay readable."""
+        the newest event file; what was written before stays readable."""
         try:
             yield
         except (OSError, RuntimeError) as error:

@@ -21,9 +21,9 @@ STOP_SIGNALS = (signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2)
 class Preempted(BaseException):  # noqa: N818 (like KeyboardInterrupt: a request, not an error)
     """A run stopped by a stop signal after writing its checkpoint."""
 
-    def __init__(self, signum: int, step: int, checkpoint, received_at: float, previous):
+    def __init__(self, signum: int, step: int, checkpoint, received_at: float, previous, repeats: int = 0):
         self.signum, self.step, self.checkpoint = signum, step, checkpoint
-        self.received_at, self.previous = received_at, previous
+        self.received_at, self.previous, self.repeats = received_at, previous, repeats
         super().__init__(f"{signal.Signals(signum).name} at step {step}; checkpoint {checkpoint}")
 
     @property
@@ -61,7 +61,9 @@ class StopSignals:
             signal.signal(signum, handler)
 
     def preempted(self, step: int, checkpoint) -> Preempted:
-        return Preempted(self.signum, step, checkpoint, self.received_at, self.previous.get(self.signum))
+        return Preempted(
+            self.signum, step, checkpoint, self.received_at, self.previous.get(self.signum), self.repeats
+        )
 
 
 def _start_helpers_ignoring_them() -> None:
