@@ -425,6 +425,50 @@ def test_a_write_over_the_file_size_limit_is_one_error_line_and_resume_works_aft
     assert_same_run(run_dir, summary, reference("approx_q"))
 
 
+@contextlib.contextmanager
+def small_filesystem(directory: Path, size: str):
+    """A tmpfs of ``size`` mounted on ``directory`` (root with mount rights only)."""
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(directory)], capture_output=True
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"no tmpfs to fill here: {mounted.stderr.decode().strip()}")
+    try:
+        yield
+    finally:
+        subprocess.run(["umount", str(directory)], check=True)
+
+
+@pytest.mark.slow
+def test_a_full_disk_is_one_error_naming_what_to_free_and_resume_works_once_space_is_back(
+    tmp_path, monkeypatch, reference
+):
+    """A real ENOSPC: the run directory on a 32 MiB tmpfs, filled to 1 MiB before the resumed
+    segment's first checkpoint (3.7 MiB)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    with small_filesystem(disk, "32m"):
+        run_dir = disk / "run"
+        stop_in_process(monkeypatch, run_dir)
+        before = {p: p.read_bytes() for p in run_dir.glob("checkpoints/*.pt")}
+        filler = disk / "filler"
+        filler.write_bytes(b"\0" * (shutil.disk_usage(disk).free - (1 << 20)))
+        with pytest.raises(ConfigError) as error:
+            train(compose_config(RUN), run_dir, resume=True)
+        target = run_dir / "checkpoints" / "step_0000000768.pt"
+        assert re.fullmatch(
+            rf"cannot write {re.escape(str(target))}: No space left on device; free at least 3\.7 MiB on the "
+            rf"filesystem of {re.escape(str(target.parent))} \([\d.]+ \w+ free now\), then continue with "
+            rf"resume={re.escape(str(run_dir))} \(what it wrote before is intact\)",
+            str(error.value),
+        ), str(error.value)
+        assert {p: p.read_bytes() for p in before} == before
+        assert not list(run_dir.glob("checkpoints/.*.tmp-*"))
+        filler.unlink()
+        summary = train(compose_config(RUN), run_dir, resume=True)
+        assert_same_run(run_dir, summary, reference("approx_q"))
+
+
 @pytest.mark.parametrize(
     "code, remedy",
     [
