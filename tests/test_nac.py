@@ -153,12 +153,18 @@ def gaussian_score(policy: LinearPolicy, x, u, sigma) -> torch.Tensor:
 @pytest.mark.parametrize(
     "make_policy",
     [
-        lambda: LinearPolicy(FuzzyGrid([-2.0, -2.0], [2.0, 2.0], [3, 4]), [-1.0, -3.0], [1.0, 3.0], init="normal"),
+        lambda: LinearPolicy(
+            FuzzyGrid([-2.0, -2.0], [2.0, 2.0], [3, 4]), [-1.0, -3.0], [1.0, 3.0], init="normal"
+        ),
         lambda: LinearPolicy(
             FuzzyGrid([-2.0, -2.0], [2.0, 2.0], [3, 3]), [-1.0, -3.0], [1.0, 3.0], odd=True, init="normal"
         ),
         lambda: LinearPolicy(
-            MLPFeatures(2, hidden=[8, 8], activation="tanh"), [-1.0, -3.0], [1.0, 3.0], squash="tanh", init="normal"
+            MLPFeatures(2, hidden=[8, 8], activation="tanh"),
+            [-1.0, -3.0],
+            [1.0, 3.0],
+            squash="tanh",
+            init="normal",
         ),
     ],
     ids=["fuzzy_closed_form", "fuzzy_odd", "mlp_tanh"],
@@ -179,7 +185,9 @@ def test_compatible_features_are_the_score_and_the_gradient_of_the_advantage(mak
     torch.testing.assert_close(features.per_sample(x, factor), psi, rtol=1e-5, atol=1e-6)
     assert features.closed_form == (not policy.odd and policy.squash == "clip")
     actor = TensorDictModule(policy, ["observation"], ["action"])
-    critic = TensorDictModule(LinearV(FuzzyGrid([-2.0, -2.0], [2.0, 2.0], [3, 3])), ["observation"], ["state_value"])
+    critic = TensorDictModule(
+        LinearV(FuzzyGrid([-2.0, -2.0], [2.0, 2.0], [3, 3])), ["observation"], ["state_value"]
+    )
     rule = NaturalActorCriticUpdate(
         ActorCriticLoss(actor, critic, gamma=0.9),
         torch.optim.SGD(critic.parameters(), lr=0.1),
@@ -189,7 +197,9 @@ def test_compatible_features_are_the_score_and_the_gradient_of_the_advantage(mak
     with torch.no_grad():
         rule.w.normal_()
     for b in (0, 7):
-        (grad_w,) = torch.autograd.grad(rule.advantage_of(x[b : b + 1], u[b : b + 1], psi[b : b + 1]).sum(), rule.w)
+        (grad_w,) = torch.autograd.grad(
+            rule.advantage_of(x[b : b + 1], u[b : b + 1], psi[b : b + 1]).sum(), rule.w
+        )
         torch.testing.assert_close(grad_w, psi[b])
 
 
@@ -305,8 +315,14 @@ def test_nac_trains_checkpoints_and_resumes_through_the_app(tmp_path, features):
         (["algo=nac", "algo.actor_lr=0"], "algo.actor_lr must be > 0"),
         (["algo=nac", "algo.advantage_lr=-0.1"], "algo.advantage_lr must be > 0"),
         (["algo=nac", "algo.exploration.start=0"], r"algo.exploration.start must be in \(0, 1\]"),
-        (["algo=nac", "algo.critic_features=natural"], r"algo.critic_features='natural' is not one of \['compatible'"),
-        (["algo=nac", "algo.critic_features=plain", "actor.hidden=[64,64]"], "critic_features='plain' keeps a"),
+        (
+            ["algo=nac", "algo.critic_features=natural"],
+            r"algo.critic_features='natural' is not one of \['compatible'",
+        ),
+        (
+            ["algo=nac", "algo.critic_features=plain", "actor.hidden=[64,64]"],
+            "critic_features='plain' keeps a",
+        ),
         (["algo=nac", "algo.fisher_rate=0"], r"algo.fisher_rate must be in \(0, 1\]"),
     ],
 )

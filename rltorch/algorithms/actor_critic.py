@@ -37,8 +37,10 @@ def build_gaussian_exploration(cfg_exploration, info) -> GaussianExploration:
     )
 
 
-class ActorCritic(Algorithm):
-    """Actor h(x; vartheta) (``actor`` group), critic V(x; theta) (``approximator`` group)."""
+class GaussianActorCritic(Algorithm):
+    """What the online Gaussian-exploration actor-critics share (``algo=actor_critic``, ``algo=nac``):
+    the actor h(x; vartheta) (``actor`` group), the critic V(x; theta) (``approximator`` group) with its
+    TD error from :class:`ActorCriticLoss` and its optimizer, Gaussian exploration, the surfaces."""
 
     discrete_actions = False
     uses_actor = True
@@ -47,7 +49,6 @@ class ActorCritic(Algorithm):
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
         algo = cfg.algo
-        check_choice(algo.actor_rule, "algo.actor_rule", ACTOR_RULES)
         check_choice(algo["update"], "algo.update", UPDATES)  # DictConfig.update is a method
         check_choice(algo.estimator, "algo.estimator", ESTIMATORS)
         check_choice(algo.optimizer, "algo.optimizer", OPTIMIZERS)
@@ -63,26 +64,56 @@ class ActorCritic(Algorithm):
             self.critic,
             gamma=algo.gamma,
             critic_update=algo["update"],
-            actor_rule=algo.actor_rule,
             estimator=algo.estimator,
             lmbda=algo.lmbda,
-            var_beta=algo.var_beta,
-            var_init=algo.var_init,
-            max_repeats=algo.max_repeats,
+            **self.actor_rule_options(algo),
         )
         self.actor_parameters = list(self.actor.parameters())
         self.critic_parameters = list(self.critic.parameters())
-        self.actor_optimizer = make_optimizer(
-            algo.optimizer, self.actor_parameters, check_positive(algo.actor_lr, "algo.actor_lr")
-        )
         self.critic_optimizer = make_optimizer(
             algo.optimizer, self.critic_parameters, check_positive(algo.critic_lr, "algo.critic_lr")
         )
         self.flatten = algo.estimator == "td0"
 
+    def actor_rule_options(self, algo) -> dict:
+        """The keyword arguments of :class:`ActorCriticLoss` that shape its actor step."""
+        return {}
+
     def transitions(self, batch: TensorDictBase) -> TensorDictBase:
         data = super().transitions(batch)
         return data.reshape(-1) if self.flatten else data
+
+    def progress(self) -> dict[str, str]:
+        return {"sigma": f"{self.exploration.sigma:.2f}"}
+
+    def scalars(self) -> dict[str, float]:
+        return {"charts/sigma": self.exploration.sigma, **super().scalars()}
+
+    def networks(self) -> dict:
+        return {"actor": self.actor, "critic": self.critic}
+
+    def value_and_action(self, observation):
+        observation = self.network_observation(observation)
+        return self.loss.value(observation), self.actor.module(observation)
+
+
+class ActorCritic(GaussianActorCritic):
+    """Actor h(x; vartheta) (``actor`` group), critic V(x; theta) (``approximator`` group)."""
+
+    def __init__(self, cfg, info):
+        check_choice(cfg.algo.actor_rule, "algo.actor_rule", ACTOR_RULES)
+        super().__init__(cfg, info)
+        self.actor_optimizer = make_optimizer(
+            cfg.algo.optimizer, self.actor_parameters, check_positive(cfg.algo.actor_lr, "algo.actor_lr")
+        )
+
+    def actor_rule_options(self, algo) -> dict:
+        return {
+            "actor_rule": algo.actor_rule,
+            "var_beta": algo.var_beta,
+            "var_init": algo.var_init,
+            "max_repeats": algo.max_repeats,
+        }
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         out = self.loss(data)
@@ -109,16 +140,3 @@ class ActorCritic(Algorithm):
 
     def optimizers(self) -> dict:
         return {"actor": self.actor_optimizer, "critic": self.critic_optimizer}
-
-    def progress(self) -> dict[str, str]:
-        return {"sigma": f"{self.exploration.sigma:.2f}"}
-
-    def scalars(self) -> dict[str, float]:
-        return {"charts/sigma": self.exploration.sigma, **super().scalars()}
-
-    def networks(self) -> dict:
-        return {"actor": self.actor, "critic": self.critic}
-
-    def value_and_action(self, observation):
-        observation = self.network_observation(observation)
-        return self.loss.value(observation), self.actor.module(observation)

@@ -231,6 +231,60 @@ class ActorCriticConfig(LearnerConfig):
     exploration: SigmaConfig = field(default_factory=SigmaConfig)
 
 
+@dataclass
+class GaussianPolicyConfig(ExplorationConfig):
+    """The std sigma_k of the natural actor-critic's Gaussian policy N(h(x), sigma_k^2), as a fraction
+    of the action half-range: the score psi divides by sigma^2, so it stays > 0 (no random actions)."""
+
+    schedule: str = "constant"
+    start: float = setting(0.1, UNIT_OPEN_LOW)
+    end: float = setting(0.05, UNIT_OPEN_LOW)
+    steps: int = 100_000
+
+
+@algorithm("nac", "rltorch.algorithms.nac:NaturalActorCritic")
+@dataclass
+class NaturalActorCriticConfig(LearnerConfig):
+    """The incremental natural actor-critic (Bhatnagar, Sutton, Ghavamzadeh & Lee 2009, Algorithm 3),
+    online; deck 000 slide 57's "natural policy gradient" with "compatible BFs for the critic".
+
+    Delta_k = r_{k+1} + gamma V(x_{k+1}) - V(x_k); V(x; theta) <- theta + alpha_critic Delta_k dV/dtheta;
+    advantage A_w(x, u) = psi(x, u)^T w with psi = grad_vartheta log pi(u|x) = (u - h(x)) / sigma^2 dh/dvartheta,
+    w <- w + beta (Delta_k - A_w) psi; actor vartheta <- vartheta + alpha_actor w (w is the natural gradient
+    F^-1 grad J, Kakade 2002). ``critic_features=plain``: A_w = phi([x, u])^T w on the ``approximator``
+    group's features of [x, u], the actor along (F_k + ridge I)^-1 mean psi A_w with F_k a running
+    mean of psi psi^T. The critic V is the ``approximator`` group, the actor h the ``actor`` group.
+    """
+
+    name: str = "nac"
+    grad_clip: float | None = None
+    critic_features: str = setting(
+        "compatible", choices=choices.ADVANTAGE_FEATURES, state=True
+    )  # compatible (A_w = psi^T w) | plain (A_w = phi([x, u])^T w, non-compatible)
+    update: str = setting(
+        "standard", choices=choices.UPDATES, state=True
+    )  # the rule of V: standard (gradient, slide 49) | averaging (deck 001; normalized features)
+    estimator: str = setting(
+        "td0", choices=choices.ESTIMATORS, state=True
+    )  # Delta from td0 | td_lambda (over each copy's frames_per_batch / num_envs steps)
+    lmbda: float = setting(0.9, UNIT)  # lambda of estimator=td_lambda
+    critic_lr: float = setting(0.1, POSITIVE)  # alpha_critic: step of V
+    advantage_lr: float = setting(0.01, POSITIVE)  # beta: step of w (plain SGD, as in the paper)
+    actor_lr: float = setting(0.01, POSITIVE)  # alpha_actor: vartheta += alpha_actor w (slower than beta)
+    optimizer: str = setting(
+        "sgd", choices=choices.OPTIMIZERS, state=True
+    )  # optimizer of V: sgd (the paper's step) | adam
+    actor_squash: str = setting(
+        "clip", choices=choices.SQUASHES, state=True
+    )  # clip (h = phi^T vartheta, clipped when acting) | tanh (see algo=actor_critic)
+    actor_odd: bool = setting(False, state=True)  # h(-x) = -h(x) by construction (see algo=actor_critic)
+    fisher_rate: float = setting(
+        0.01, UNIT_OPEN_LOW
+    )  # plain: F_k <- (1 - rate) F_k + rate mean psi psi^T (Bhatnagar et al.'s G, Algorithm 2)
+    fisher_ridge: float = setting(1e-3, POSITIVE)  # plain: (F_k + ridge I)^-1
+    exploration: GaussianPolicyConfig = field(default_factory=GaussianPolicyConfig)
+
+
 @algorithm("actor_critic_replay", "rltorch.algorithms.actor_critic_replay:ReplayActorCritic")
 @dataclass
 class ReplayActorCriticConfig(ReplayConfig):

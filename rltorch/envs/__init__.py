@@ -14,6 +14,7 @@ from rltorch.envs.cleaning_robot import CleaningRobotEnv, cleaning_robot_mdp
 from rltorch.envs.divergence import DivergenceEnv, divergence_mdp, divergence_threshold
 from rltorch.envs.fetch import FETCH_TASKS, FetchEnv, goal_reward, make_fetch
 from rltorch.envs.finite import FiniteMDPEnv
+from rltorch.envs.lqr import ScalarLQR, ScalarLQREnv
 from rltorch.envs.maze import MazeEnv, maze_mdp
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
 from rltorch.envs.spec import EnvCapabilities, attach_capabilities, describe_env
@@ -62,6 +63,7 @@ ENVIRONMENTS: dict[str, Callable[..., EnvBase]] = {
     "gym_pendulum": _gym_pendulum,
     "cartpole": CartPoleEnv,
     "cartpole_cascade": CascadeCartPoleEnv,
+    "lqr": ScalarLQREnv,
     **{task: make_fetch(task) for task in FETCH_TASKS},
 }
 
@@ -108,6 +110,8 @@ __all__ = [
     "FetchEnv",
     "FiniteMDPEnv",
     "MazeEnv",
+    "ScalarLQR",
+    "ScalarLQREnv",
     "TorchPendulumEnv",
     "cleaning_robot_mdp",
     "describe_env",
