@@ -16,6 +16,7 @@ from rltorch.envs.fetch import FETCH_TASKS, FetchEnv, goal_reward, make_fetch
 from rltorch.envs.finite import FiniteMDPEnv
 from rltorch.envs.maze import MazeEnv, maze_mdp
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
+from rltorch.envs.space import SpaceEnv
 from rltorch.envs.spec import EnvCapabilities, attach_capabilities, describe_env
 from rltorch.errors import ConfigError
 
@@ -62,6 +63,7 @@ ENVIRONMENTS: dict[str, Callable[..., EnvBase]] = {
     "gym_pendulum": _gym_pendulum,
     "cartpole": CartPoleEnv,
     "cartpole_cascade": CascadeCartPoleEnv,
+    "space": SpaceEnv,
     **{task: make_fetch(task) for task in FETCH_TASKS},
 }
 
@@ -108,6 +110,7 @@ __all__ = [
     "FetchEnv",
     "FiniteMDPEnv",
     "MazeEnv",
+    "SpaceEnv",
     "TorchPendulumEnv",
     "cleaning_robot_mdp",
     "describe_env",
