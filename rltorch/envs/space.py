@@ -122,7 +122,9 @@ def parse_layout(layout) -> Layout:
     half_width = _number(spec["half_width"], "layout.half_width", low=0.0, strict=True)
     raw_planets = spec["planets"]
     if isinstance(raw_planets, (str, Mapping)) or not isinstance(raw_planets, Sequence) or not raw_planets:
-        raise ConfigError(f"layout.planets must be a non-empty list of {{x, y, radius, mu}}, got {raw_planets!r}")
+        raise ConfigError(
+            f"layout.planets must be a non-empty list of {{x, y, radius, mu}}, got {raw_planets!r}"
+        )
     planets = []
     for i, raw in enumerate(raw_planets):
         key = f"layout.planets[{i}]"
@@ -142,10 +144,19 @@ def parse_layout(layout) -> Layout:
     goal = _mapping(spec["goal"], "layout.goal", ("low", "high", "radius"))
     boxes = {}
     for name, box in (("start", start), ("goal", goal)):
-        low, high = _point(box.get("low"), f"layout.{name}.low"), _point(box.get("high"), f"layout.{name}.high")
+        low, high = (
+            _point(box.get("low"), f"layout.{name}.low"),
+            _point(box.get("high"), f"layout.{name}.high"),
+        )
         if low[0] > high[0] or low[1] > high[1]:
-            raise ConfigError(f"layout.{name}.low must be <= layout.{name}.high, got {list(low)} > {list(high)}")
-        margin = _number(goal.get("radius", 1.0), "layout.goal.radius", low=0.0, strict=True) if name == "goal" else 0
+            raise ConfigError(
+                f"layout.{name}.low must be <= layout.{name}.high, got {list(low)} > {list(high)}"
+            )
+        margin = (
+            _number(goal.get("radius", 1.0), "layout.goal.radius", low=0.0, strict=True)
+            if name == "goal"
+            else 0
+        )
         if min(low) - margin < -half_width or max(high) + margin > half_width:
             raise ConfigError(
                 f"layout.{name} must lie inside the map [-{half_width}, {half_width}]^2"
@@ -239,9 +250,13 @@ class SpaceEnv(BatchedTorchEnv):
         self.progress = _number(progress, "progress", low=0.0)
         self.goal_reward = _number(goal_reward, "goal_reward", low=0.0)
         self.crash_penalty = _number(crash_penalty, "crash_penalty", low=0.0)
-        self.goal_speed = None if goal_speed is None else _number(goal_speed, "goal_speed", low=0.0, strict=True)
+        self.goal_speed = (
+            None if goal_speed is None else _number(goal_speed, "goal_speed", low=0.0, strict=True)
+        )
         self.max_speed = _number(max_speed, "max_speed", low=0.0, strict=True)
-        if render_size is not None and (isinstance(render_size, bool) or not isinstance(render_size, int) or render_size < 8):
+        if render_size is not None and (
+            isinstance(render_size, bool) or not isinstance(render_size, int) or render_size < 8
+        ):
             raise ConfigError(f"render_size must be an integer >= 8 (pixels) or null, got {render_size!r}")
         self.render_size = render_size
         super().__init__(device=device, batch_size=_as_batch_size(batch_size))
@@ -305,7 +320,10 @@ class SpaceEnv(BatchedTorchEnv):
         def state_entries():
             return {
                 "state": Bounded(
-                    state_low.expand(*shape, 7), state_high.expand(*shape, 7), shape=(*shape, 7), dtype=self.dtype
+                    state_low.expand(*shape, 7),
+                    state_high.expand(*shape, 7),
+                    shape=(*shape, 7),
+                    dtype=self.dtype,
                 ),
                 "step_count": Unbounded(shape=(*shape, 1), dtype=torch.int64, device=self.device),
             }
@@ -422,7 +440,9 @@ class SpaceEnv(BatchedTorchEnv):
     def _uniform(self, low, high) -> torch.Tensor:
         low = torch.as_tensor(low, dtype=self.dtype, device=self.device)
         high = torch.as_tensor(high, dtype=self.dtype, device=self.device)
-        sample = torch.rand((*self.batch_size, low.numel()), generator=self.rng, device=self.device, dtype=self.dtype)
+        sample = torch.rand(
+            (*self.batch_size, low.numel()), generator=self.rng, device=self.device, dtype=self.dtype
+        )
         return low + (high - low) * sample
 
     def _initial_state(self) -> torch.Tensor:
