@@ -43,9 +43,9 @@ LAYOUTS: dict[str, dict] = {
     "three_planets": {
         "half_width": 10.0,
         "planets": [
-            {"x": 0.0, "y": 0.0, "radius": 2.5, "mu": 4.0},
-            {"x": -3.0, "y": 6.0, "radius": 1.2, "mu": 1.0},
-            {"x": 4.0, "y": -6.0, "radius": 1.5, "mu": 1.5},
+            {"x": 0.0, "y": 0.0, "radius": 2.5, "mu": 2.0},
+            {"x": -3.0, "y": 6.0, "radius": 1.2, "mu": 0.5},
+            {"x": 4.0, "y": -6.0, "radius": 1.5, "mu": 0.8},
         ],
         "start": {"low": [-9.0, -2.0], "high": [-7.0, 2.0], "speed": 0.0},
         "goal": {"low": [7.0, -2.0], "high": [9.0, 2.0], "radius": 1.0},
