@@ -118,6 +118,54 @@ def potential_field(state: torch.Tensor, env, speed: float = 1.0, gain: float = 
     return steer(gain * (wanted - state[:, 2:4]) - env.gravity(p), state, env)
 
 
+@torch.no_grad()
+def tracks(policy: Callable, pairs: int = 8) -> list[torch.Tensor]:
+    """The positions [T, 2] of the first ``pairs`` judged pairs flown by ``policy``, each to its end."""
+    env = judge_env()
+    state = env.reset()["state"][:pairs]
+    alive, path = torch.ones(pairs, dtype=torch.bool), [state[:, :2]]
+    for _ in range(env.max_steps):
+        action = torch.maximum(
+            torch.minimum(policy(state, env).to(state.dtype), env.action_high), env.action_low
+        )
+        state = torch.where(alive.unsqueeze(-1), env.dynamics(state, action)[0], state)
+        path.append(state[:, :2])
+        alive &= ~env.is_terminal(state).squeeze(-1)
+        if not bool(alive.any()):
+            break
+    positions = torch.stack(path, 1)
+    return [p[: int((p[1:] != p[:-1]).any(-1).sum()) + 1] for p in positions]
+
+
+def plot_tracks(policies: dict[str, Callable], path: Path) -> None:
+    """One panel per policy: the planets, the goal boxes and the tracks of the first 8 judged pairs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    env = judge_env()
+    layout = env.layout
+    figure, axes = plt.subplots(1, len(policies), figsize=(3.2 * len(policies), 3.4), squeeze=False)
+    for axis, (name, policy) in zip(axes[0], policies.items(), strict=True):
+        for planet in layout.planets:
+            axis.add_patch(plt.Circle((planet.x, planet.y), planet.radius, color="0.55"))
+        for low, high, colour in (
+            (layout.start_low, layout.start_high, "tab:blue"),
+            (layout.goal_low, layout.goal_high, "tab:green"),
+        ):
+            axis.add_patch(plt.Rectangle(low, high[0] - low[0], high[1] - low[1], fill=False, color=colour))
+        for track in tracks(policy):
+            axis.plot(track[:, 0], track[:, 1], linewidth=0.9)
+            axis.plot(track[-1, 0], track[-1, 1], "k.", markersize=3)
+        w = layout.half_width
+        axis.set(xlim=(-w, w), ylim=(-w, w), aspect="equal", title=name)
+        axis.title.set_fontsize(8)
+        axis.tick_params(labelsize=6)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+
+
 def learned(algorithm) -> Callable:
     def policy(state: torch.Tensor, env) -> torch.Tensor:
         return algorithm.value_and_action(env.observation_from_state(state).float())[1]
@@ -178,7 +226,22 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=40_000, help="env steps per run")
     parser.add_argument("--quick", action="store_true", help="one seed, 2,000 steps: the plumbing only")
     parser.add_argument("--references-only", action="store_true", help="only the two reference controllers")
+    parser.add_argument(
+        "--tracks",
+        nargs="*",
+        metavar="NAME=RUN_DIR",
+        help="only draw the tracks of the references and these runs' policies (docs/img/space_tracks.png)",
+    )
     args = parser.parse_args()
+    if args.tracks is not None:
+        from rltorch.training import load_run
+
+        policies = {"straight line": straight_line, "potential field": potential_field}
+        for item in args.tracks:
+            name, run_dir = item.split("=", 1)
+            policies[name] = learned(load_run(run_dir)[1].algorithm)
+        plot_tracks(policies, ROOT / "docs" / "img" / "space_tracks.png")
+        return
     seeds, steps = (args.seeds[:1], 2_000) if args.quick else (args.seeds, args.steps)
     torch.set_num_threads(1)
     header = (
