@@ -166,6 +166,37 @@ def plot_tracks(policies: dict[str, Callable], path: Path) -> None:
     figure.savefig(path, dpi=110)
 
 
+@torch.no_grad()
+def plot_values(algorithms: dict[str, object], path: Path, points: int = 101) -> None:
+    """max_u Q(x, u) over the map at rest, heading +x, goal (8, 0): one panel per algorithm, planets drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    env = judge_env()
+    w = env.layout.half_width
+    axis_values = torch.linspace(-w, w, points)
+    yy, xx = torch.meshgrid(axis_values, axis_values, indexing="ij")
+    state = torch.zeros(points, points, 7)
+    state[..., 0], state[..., 1], state[..., 5] = xx, yy, 8.0
+    figure, axes = plt.subplots(1, len(algorithms), figsize=(3.6 * len(algorithms), 3.2), squeeze=False)
+    for axis, (name, algorithm) in zip(axes[0], algorithms.items(), strict=True):
+        value = algorithm.value_and_action(env.observation_from_state(state).reshape(-1, 8))[0].reshape(
+            points, points
+        )
+        mesh = axis.pcolormesh(xx, yy, value, shading="auto", cmap="viridis")
+        figure.colorbar(mesh, ax=axis, shrink=0.8).ax.tick_params(labelsize=6)
+        for planet in env.layout.planets:
+            axis.add_patch(plt.Circle((planet.x, planet.y), planet.radius, fill=False, color="white"))
+        axis.add_patch(plt.Circle((8.0, 0.0), env.layout.goal_radius, fill=False, color="red"))
+        axis.set(aspect="equal", title=f"{name}: max_u Q, at rest, heading +x")
+        axis.title.set_fontsize(7)
+        axis.tick_params(labelsize=6)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+
+
 def learned(algorithm) -> Callable:
     def policy(state: torch.Tensor, env) -> torch.Tensor:
         return algorithm.value_and_action(env.observation_from_state(state).float())[1]
@@ -230,17 +261,20 @@ def main() -> None:
         "--tracks",
         nargs="*",
         metavar="NAME=RUN_DIR",
-        help="only draw the tracks of the references and these runs' policies (docs/img/space_tracks.png)",
+        help="only draw the tracks of the references and these runs' policies (docs/img/space_tracks.png) and the runs' values (space_values.png)",
     )
     args = parser.parse_args()
     if args.tracks is not None:
         from rltorch.training import load_run
 
-        policies = {"straight line": straight_line, "potential field": potential_field}
+        policies, algorithms = {"straight line": straight_line, "potential field": potential_field}, {}
         for item in args.tracks:
             name, run_dir = item.split("=", 1)
-            policies[name] = learned(load_run(run_dir)[1].algorithm)
+            algorithms[name] = load_run(run_dir)[1].algorithm
+            policies[name] = learned(algorithms[name])
         plot_tracks(policies, ROOT / "docs" / "img" / "space_tracks.png")
+        if algorithms:
+            plot_values(algorithms, ROOT / "docs" / "img" / "space_values.png")
         return
     seeds, steps = (args.seeds[:1], 2_000) if args.quick else (args.seeds, args.steps)
     torch.set_num_threads(1)
