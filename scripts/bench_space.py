@@ -11,7 +11,8 @@ rate, timeouts, mean fuel used (sum of thrust x dt, the delta-v), and mean time 
 successes only). Learners: ``experiment=space_averaging`` and ``experiment=space_mlp``, one run per
 seed. References that need no learning: ``straight line`` (fly the segment to the goal at a set speed,
 gravity cancelled: the layout puts a planet on it) and ``potential field`` (the same with the layout's
-planets repelling: a model-based heuristic, not an optimal plan). Writes results/space/bench_space.md.
+planets repelling: a model-based heuristic, not an optimal plan), the latter also snapped to the
+Q-learners' 9-action grid. Writes results/space/bench_space.md.
 One thread, one run at a time, in this process.
 """
 
@@ -197,6 +198,20 @@ def plot_values(algorithms: dict[str, object], path: Path, points: int = 101) ->
     figure.savefig(path, dpi=110)
 
 
+def on_grid(policy: Callable, per_dim: int = 3) -> Callable:
+    """``policy`` with each action moved to the nearest point (in units of the action box) of the
+    Q-learners' grid (``env.num_actions=per_dim``): whether the discrete action set suffices."""
+    from rltorch.approximators.discretize import action_grid
+
+    def snapped(state: torch.Tensor, env) -> torch.Tensor:
+        grid = action_grid(env.action_low, env.action_high, per_dim).to(state.dtype)
+        action = policy(state, env)
+        distance = ((action.unsqueeze(1) - grid) / (env.action_high - env.action_low)).square().sum(-1)
+        return grid[distance.argmin(-1)]
+
+    return snapped
+
+
 def learned(algorithm) -> Callable:
     def policy(state: torch.Tensor, env) -> torch.Tensor:
         return algorithm.value_and_action(env.observation_from_state(state).float())[1]
@@ -286,6 +301,7 @@ def main() -> None:
     rows = [
         ("straight line (reference)", judge(straight_line)),
         ("potential field (reference)", judge(potential_field)),
+        ("potential field on the 9-action grid (reference)", judge(on_grid(potential_field))),
     ]
     for name, row in rows:
         print(json.dumps({"policy": name, **row}), flush=True)
