@@ -17,6 +17,7 @@ from rltorch.envs.finite import FiniteMDPEnv
 from rltorch.envs.lqr import ScalarLQR, ScalarLQREnv
 from rltorch.envs.maze import MazeEnv, maze_mdp
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
+from rltorch.envs.space import SpaceEnv
 from rltorch.envs.spec import EnvCapabilities, attach_capabilities, describe_env
 from rltorch.errors import ConfigError
 
@@ -64,6 +65,7 @@ ENVIRONMENTS: dict[str, Callable[..., EnvBase]] = {
     "cartpole": CartPoleEnv,
     "cartpole_cascade": CascadeCartPoleEnv,
     "lqr": ScalarLQREnv,
+    "space": SpaceEnv,
     **{task: make_fetch(task) for task in FETCH_TASKS},
 }
 
@@ -112,6 +114,7 @@ __all__ = [
     "MazeEnv",
     "ScalarLQR",
     "ScalarLQREnv",
+    "SpaceEnv",
     "TorchPendulumEnv",
     "cleaning_robot_mdp",
     "describe_env",
