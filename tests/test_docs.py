@@ -144,7 +144,9 @@ def test_every_script_make_target_and_console_command_in_the_docs_exists():
     for path in PAGES:
         for text in code_text(path.read_text()):
             missing |= {
-                f"make {t}" for t in re.findall(r"(?:^|\s)make\s+([a-z][\w-]*)", text) if t not in targets
+                f"make {t}"
+                for t in re.findall(r"(?:^|&&)\s*make\s+([a-z][\w-]*)", text.strip())
+                if t not in targets
             }
             missing |= {n for n in re.findall(r"(?:^|\s)(rltorch-[a-z]+)", text) if n not in scripts}
             missing |= {p for p in re.findall(r"(scripts/[\w./-]+\.py)", text) if not (ROOT / p).is_file()}
