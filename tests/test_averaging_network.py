@@ -114,6 +114,7 @@ def _final_theta(run_dir):
     return theta
 
 
+@pytest.mark.slow
 def test_large_initial_parameters_diverge_the_standard_network_not_the_averaging_one(tmp_path):
     """Same env, init theta_0 ~ U[-1000, 1000] and plain SGD with alpha = 1: only the standard run blows up."""
     from rltorch.training import compose_config, train

@@ -248,6 +248,7 @@ def block_mean_and_error(values: list[float], block: int = 50) -> tuple[float, f
     return float(blocks.mean()), float(blocks.std() / len(blocks) ** 0.5)
 
 
+@pytest.mark.slow
 def test_learned_w_is_the_exact_natural_gradient_and_the_plain_gradient_is_not():
     """Policy frozen at k = 0.3 (actor_lr = 0), transitions x ~ U[-1.5, 1.5] (not the on-policy states:
     the natural gradient does not depend on them), 1,000 updates: the mean w of the last 500 is

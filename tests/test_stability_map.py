@@ -138,6 +138,7 @@ def test_standard_network_diverges_with_sgd_lr_one_and_averaging_does_not():
     assert all(math.isfinite(r["return"]) and -200 * PENDULUM_R_MAX <= r["return"] <= 0 for r in averaging)
 
 
+@pytest.mark.slow
 def test_report_has_one_row_per_cell_and_writes_the_heatmaps(tmp_path):
     grid = {
         "learning_rates": {"sgd": (1.0,), "adam": (1e-3,)},

@@ -264,6 +264,7 @@ def _run_with_checkpoint(tmp_path) -> Path:
     return run_dir
 
 
+@pytest.mark.slow
 def test_truncated_or_foreign_checkpoint_is_a_clear_error(tmp_path):
     run_dir = _run_with_checkpoint(tmp_path)
     cfg = compose_config([*QUIET, "train.total_steps=1024"])
@@ -550,6 +551,7 @@ def test_resume_after_the_final_checkpoint_adds_nothing(tmp_path):
     assert steps["eval/return_mean"] == [1024]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "override, key",
     [

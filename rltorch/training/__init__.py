@@ -52,16 +52,31 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("rltorch_hydra_subdir", _hydra_subdir)
 
 
+_COMPOSER: dict = {}  # the config directory and the Hydra instance compose_config initialised
+
+
 def compose_config(overrides: Sequence[str] = (), *, return_hydra_config: bool = False, config_dir=None):
-    """The composed config of ``scripts/train.py`` with ``overrides`` (Hydra's compose API)."""
+    """The composed config of ``scripts/train.py`` with ``overrides`` (Hydra's compose API).
+
+    Hydra is initialised on ``config_dir`` once and reused by later calls on the same directory
+    (a quarter of each call's time); another directory, or a Hydra app that ran in between,
+    initialises it again."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
     register_configs()
     register_resolvers()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(config_dir or CONFIG_DIR), version_base="1.3"):
-        return compose("config", overrides=list(overrides), return_hydra_config=return_hydra_config)
+    directory = str(config_dir or CONFIG_DIR)
+    hydra = GlobalHydra.instance()
+    if (
+        not hydra.is_initialized()
+        or _COMPOSER.get("dir") != directory
+        or _COMPOSER.get("hydra") is not hydra.hydra
+    ):
+        hydra.clear()
+        initialize_config_dir(config_dir=directory, version_base="1.3")  # left initialised for the next call
+        _COMPOSER.update(dir=directory, hydra=hydra.hydra)
+    return compose("config", overrides=list(overrides), return_hydra_config=return_hydra_config)
 
 
 __all__ = [
