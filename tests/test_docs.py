@@ -151,3 +151,17 @@ def test_every_script_make_target_and_console_command_in_the_docs_exists():
             missing |= {n for n in re.findall(r"(?:^|\s)(rltorch-[a-z]+)", text) if n not in scripts}
             missing |= {p for p in re.findall(r"(scripts/[\w./-]+\.py)", text) if not (ROOT / p).is_file()}
     assert not missing, f"{sorted(missing)} named in docs/ do not exist"
+
+
+def test_the_training_page_names_every_config_option():
+    """docs/training.md lists the options of every config group: a new env, algorithm, model,
+    logger or preset is named there (the list a reader scans first)."""
+    text = (ROOT / "docs" / "training.md").read_text()
+    conf = ROOT / "rltorch" / "conf"
+    missing = [
+        f"{group}={path.stem}"
+        for group in ("env", "algo", "approximator", "actor", "model", "logger", "experiment")
+        for path in sorted((conf / group).glob("*.yaml"))
+        if not re.search(rf"\b{re.escape(path.stem)}\b", text)
+    ]
+    assert not missing, f"docs/training.md does not name {missing}"
