@@ -97,6 +97,26 @@ class BatchedTorchEnv(GeneratorEnv, EnvBase):
             device=self.device,
         )
 
+    def _step_output(
+        self, tensordict: TensorDictBase, *, terminated: torch.Tensor | None = None, **entries: torch.Tensor
+    ) -> TensorDictBase:
+        """``entries`` after a step: ``step_count`` + 1, truncated at ``max_steps``, terminated where
+        given (a plant that never terminates: nowhere), done = terminated | truncated."""
+        count = tensordict.get("step_count") + 1
+        truncated = count >= self.max_steps
+        terminated = torch.zeros_like(truncated) if terminated is None else terminated
+        return TensorDict(
+            {
+                **entries,
+                "step_count": count,
+                "done": terminated | truncated,
+                "terminated": terminated,
+                "truncated": truncated,
+            },
+            batch_size=tensordict.batch_size,
+            device=self.device,
+        )
+
     def _set_seed(self, seed: int | None) -> None:
         """Seeds the env's generator; ``None`` draws a seed from torch's global generator."""
         if seed is None:

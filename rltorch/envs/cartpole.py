@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
@@ -211,19 +211,10 @@ class CartPoleEnv(BatchedTorchEnv):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         state, reward = self.dynamics(tensordict.get("state"), check_finite_action(tensordict.get("action")))
-        count = tensordict.get("step_count") + 1
-        terminated = self.is_terminal(state)
-        truncated = count >= self.max_steps
-        return TensorDict(
-            {
-                "observation": self.observation_from_state(state),
-                "state": state,
-                "step_count": count,
-                "reward": reward,
-                "done": terminated | truncated,
-                "terminated": terminated,
-                "truncated": truncated,
-            },
-            batch_size=tensordict.batch_size,
-            device=self.device,
+        return self._step_output(
+            tensordict,
+            terminated=self.is_terminal(state),
+            observation=self.observation_from_state(state),
+            state=state,
+            reward=reward,
         )

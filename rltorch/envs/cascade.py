@@ -52,7 +52,7 @@ from __future__ import annotations
 import math
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torch import nn
 from torchrl.data import Bounded, Composite, Unbounded
 
@@ -361,19 +361,12 @@ class CascadeCartPoleEnv(BatchedTorchEnv):
         observation = self.observation_from(state, theta_ref)
         terminated = self.plant.is_terminal(state)
         reward = -self.cost(observation, force) - self.termination_penalty * terminated.to(self.dtype)
-        truncated = count >= self.max_steps
-        return TensorDict(
-            {
-                "observation": observation,
-                "state": state,
-                "x_ref": x_ref,
-                "theta_ref": theta_ref,
-                "step_count": count,
-                "reward": reward,
-                "done": terminated | truncated,
-                "terminated": terminated,
-                "truncated": truncated,
-            },
-            batch_size=tensordict.batch_size,
-            device=self.device,
+        return self._step_output(
+            tensordict,
+            terminated=terminated,
+            observation=observation,
+            state=state,
+            x_ref=x_ref,
+            theta_ref=theta_ref,
+            reward=reward,
         )

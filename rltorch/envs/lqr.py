@@ -35,7 +35,7 @@ import math
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torch import nn
 from torchrl.data import Composite, Unbounded
 
@@ -207,18 +207,4 @@ class ScalarLQREnv(BatchedTorchEnv):
         if self.model.noise_std > 0:
             noise = torch.randn(state.shape, generator=self.rng, device=self.device, dtype=self.dtype)
             state = state + self.model.noise_std * noise
-        count = tensordict.get("step_count") + 1
-        truncated = count >= self.max_steps
-        return TensorDict(
-            {
-                "observation": state.clone(),
-                "state": state,
-                "step_count": count,
-                "reward": reward,
-                "done": truncated.clone(),
-                "terminated": torch.zeros_like(truncated),
-                "truncated": truncated,
-            },
-            batch_size=tensordict.batch_size,
-            device=self.device,
-        )
+        return self._step_output(tensordict, observation=state.clone(), state=state, reward=reward)

@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torch import nn
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 
@@ -197,21 +197,12 @@ class _BatchedPendulum(BatchedTorchEnv):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = check_finite_action(tensordict.get("action"))
         state, reward = self.dynamics(tensordict.get("state"), action)
-        count = tensordict.get("step_count") + 1
-        truncated = count >= self.max_steps
-        return TensorDict(
-            {
-                "observation": self.observation_from_state(state),
-                "state": state,
-                "step_count": count,
-                "reward": reward,
-                "done": truncated.clone(),
-                "terminated": torch.zeros_like(truncated),
-                "truncated": truncated,
-                **self._success(state),
-            },
-            batch_size=tensordict.batch_size,
-            device=self.device,
+        return self._step_output(
+            tensordict,
+            observation=self.observation_from_state(state),
+            state=state,
+            reward=reward,
+            **self._success(state),
         )
 
 

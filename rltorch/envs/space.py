@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torch import nn
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 
@@ -479,22 +479,13 @@ class SpaceEnv(BatchedTorchEnv):
             )
         state, reward = self.dynamics(tensordict.get("state"), action)
         self._last_state = state
-        count = tensordict.get("step_count") + 1
-        terminated = self.is_terminal(state)
-        truncated = count >= self.max_steps
-        return TensorDict(
-            {
-                "observation": self.observation_from_state(state),
-                "state": state,
-                "step_count": count,
-                "reward": reward,
-                "is_success": self.success(state).unsqueeze(-1),
-                "done": terminated | truncated,
-                "terminated": terminated,
-                "truncated": truncated,
-            },
-            batch_size=tensordict.batch_size,
-            device=self.device,
+        return self._step_output(
+            tensordict,
+            terminated=self.is_terminal(state),
+            observation=self.observation_from_state(state),
+            state=state,
+            reward=reward,
+            is_success=self.success(state).unsqueeze(-1),
         )
 
     # -- frames ------------------------------------------------------------------------------------
