@@ -19,11 +19,11 @@ train: $(STAMP)
 
 # the whole suite on every core (pytest-xdist); the 20 slowest tests are printed
 test: $(STAMP)
-	$(PY) -m pytest tests -n auto $(ARGS)
+	$(PY) -m pytest tests -n auto --dist worksteal $(ARGS)
 
 # everything not marked slow: about a minute
 test-fast: $(STAMP)
-	$(PY) -m pytest tests -n auto -m "not slow" $(ARGS)
+	$(PY) -m pytest tests -n auto --dist worksteal -m "not slow" $(ARGS)
 
 # the documentation site (docs/, mkdocs.yml) into site/; warnings (broken links, missing references) fail
 docs: $(STAMP)

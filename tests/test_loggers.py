@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+import script_server
 import yaml
 
 from rltorch.errors import ConfigError
@@ -244,8 +243,6 @@ def test_the_judged_policy_and_the_objective_are_what_rltorch_judge_reports(tmp_
 @pytest.mark.subprocess
 def test_optuna_sweeper_runs_trials_and_reports_the_best_judged_return(tmp_path):
     command = [
-        sys.executable,
-        str(ROOT / "scripts" / "train.py"),
         "-m",
         "experiment=tune_pendulum_actor_critic",
         "hydra.sweeper.n_trials=3",
@@ -260,7 +257,7 @@ def test_optuna_sweeper_runs_trials_and_reports_the_best_judged_return(tmp_path)
         f"hydra.sweep.dir={tmp_path / 'sweep'}",
     ]
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    result = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
+    result = script_server.run(ROOT / "scripts" / "train.py", *command, cwd=tmp_path, env=env, timeout=300)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     best = yaml.safe_load((tmp_path / "sweep" / "optimization_results.yaml").read_text())
     trials = [json.loads(p.read_text()) for p in sorted((tmp_path / "sweep").glob("*/summary.json"))]

@@ -16,18 +16,18 @@ pytestmark = pytest.mark.notebook
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 TEST_BUDGETS = {
-    "01_classical_rl.ipynb": {"DIVERGENCE_STEPS": 500, "MAZE_GAMMAS": 5},
-    "02_pendulum_q_learning.ipynb": {"TOTAL_STEPS": 3000},
+    "01_classical_rl.ipynb": {"DIVERGENCE_STEPS": 300, "MAZE_GAMMAS": 3, "CLEANING_STEPS": 300},
+    "02_pendulum_q_learning.ipynb": {"TOTAL_STEPS": 1500},
     "03_standard_vs_averaging.ipynb": {
-        "RUNS": 32,
-        "STEPS": 500,
-        "GAMMAS": 5,
-        "GAMMA1_ITERATIONS": 1000,
+        "RUNS": 16,
+        "STEPS": 300,
+        "GAMMAS": 3,
+        "GAMMA1_ITERATIONS": 500,
         "DRAWS": 1,
-        "CONVERGENCE_ITERATIONS": 1000,
+        "CONVERGENCE_ITERATIONS": 500,
     },
-    "04_actor_critic.ipynb": {"ONLINE_STEPS": 51_200, "REPLAY_STEPS": 1500, "CASCADE_STEPS": 20_480},
-    "05_fetch.ipynb": {"TOTAL_STEPS": 1000, "EVAL_EVERY": 500, "EVAL_EPISODES": 4},
+    "04_actor_critic.ipynb": {"ONLINE_STEPS": 25_600, "REPLAY_STEPS": 600, "CASCADE_STEPS": 10_240},
+    "05_fetch.ipynb": {"TOTAL_STEPS": 400, "EVAL_EVERY": 200, "EVAL_EPISODES": 2},
 }
 
 

@@ -15,15 +15,14 @@ import io
 import json
 import os
 import re
-import resource
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+import script_server
 import torch
 from test_training import _scalar_values, _without_times, assert_same_parameters
 
@@ -98,24 +97,17 @@ def stop_in_process(
     return stop.value
 
 
-def wait_for_checkpoint(process: subprocess.Popen, run_dir: Path) -> None:
+def wait_for_checkpoint(process: script_server.ScriptProcess, run_dir: Path) -> None:
     deadline = time.monotonic() + 90
     while not ckpt.list_checkpoints(run_dir / "checkpoints"):
         assert process.poll() is None and time.monotonic() < deadline, "no checkpoint appeared"
         time.sleep(0.02)
 
 
-def start_script(*args: str, **popen) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg", **popen.pop("env", {})}
-    return subprocess.Popen(
-        [sys.executable, str(SCRIPT), *args],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        **popen,
-    )
+def start_script(*args: str, env=None, **options) -> script_server.ScriptProcess:
+    """``python scripts/train.py *args`` as a process of its own, forked warm (:mod:`script_server`)."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg", **(env or {})}
+    return script_server.start(SCRIPT, *args, cwd=ROOT, env=env, **options)
 
 
 # --- 1. stop signals and requeue -------------------------------------------------------------------
@@ -345,7 +337,7 @@ trainer.Trainer.advance, torch.save = signalled, killed_mid_write
 train(compose_config({RUN!r}), {str(run_dir)!r})
 """
     )
-    done = subprocess.run([sys.executable, str(driver)], capture_output=True, text=True, timeout=120)
+    done = script_server.run(driver, cwd=ROOT, timeout=120)
     assert done.returncode == -signal.SIGKILL, done.stderr
     assert ckpt.latest_checkpoint(run_dir / "checkpoints") == ckpt.checkpoint_path(
         run_dir / "checkpoints", 512
@@ -380,14 +372,6 @@ def test_a_run_directory_moved_to_another_path_resumes_there_with_other_threads(
 # --- 3. full disks and bad files ----------------------------------------------------------------
 
 
-def _limited(limit: int):
-    def preexec() -> None:
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # the write fails with EFBIG instead of a kill
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-
-    return preexec
-
-
 @pytest.mark.slow
 @pytest.mark.subprocess
 @pytest.mark.parametrize(
@@ -407,7 +391,7 @@ def test_a_write_over_the_file_size_limit_is_one_error_line_and_resume_works_aft
     run_dir = tmp_path / "run"
     stop_in_process(monkeypatch, run_dir)
     before = {p: p.read_bytes() for p in [*run_dir.glob("checkpoints/*.pt"), *run_dir.glob("tensorboard/*")]}
-    process = start_script(f"resume={run_dir}", *extra, preexec_fn=_limited(limit))
+    process = start_script(f"resume={run_dir}", *extra, preexec=(script_server.limit_file_size, (limit,)))
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 2, stderr
     lines = [line for line in stderr.strip().splitlines() if "[INFO]" not in line]  # torchrl's own log
@@ -659,11 +643,8 @@ def test_report_script_on_a_corrupt_summary_is_one_error_line(tmp_path, finished
     run_dir = tmp_path / "copy"
     shutil.copytree(finished_run, run_dir)
     (run_dir / "summary.json").write_text('{"env_st')
-    done = subprocess.run(
-        [sys.executable, "scripts/report.py", str(run_dir), "--out", str(tmp_path / "out")],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
+    done = script_server.run(
+        ROOT / "scripts" / "report.py", str(run_dir), "--out", str(tmp_path / "out"), cwd=ROOT
     )
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [

@@ -3,12 +3,11 @@ trimmed mean, bootstrap intervals around the mean curve, the figure and the Mark
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+import script_server
 from scipy.stats import trim_mean
 
 from rltorch.errors import ConfigError
@@ -81,20 +80,15 @@ def test_iqm_and_curves(runs, tmp_path):
 @pytest.mark.subprocess
 def test_cli_and_bad_paths(runs, tmp_path):
     root, _ = runs
-    done = subprocess.run(
-        [
-            sys.executable,
-            "scripts/report.py",
-            str(root / "a0"),
-            str(root / "a1"),
-            "--out",
-            str(tmp_path),
-            "--reps",
-            "100",
-        ],
+    done = script_server.run(
+        ROOT / "scripts" / "report.py",
+        str(root / "a0"),
+        str(root / "a1"),
+        "--out",
+        str(tmp_path),
+        "--reps",
+        "100",
         cwd=ROOT,
-        capture_output=True,
-        text=True,
     )
     assert done.returncode == 0, done.stderr
     assert "| smoke | 2 |" in done.stdout

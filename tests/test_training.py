@@ -1,8 +1,9 @@
 """The training app: learning, summaries, resume after SIGKILL, bad configs, divergence, launchers.
 
 In-process runs go through ``compose_config`` + ``train`` (the same config the script composes);
-the script itself runs in subprocesses where the process boundary matters (SIGKILL, exit codes,
-multirun). Every run is seeded and short.
+the script itself runs in processes of its own where the process boundary matters (SIGKILL, exit
+codes, multirun), forked from a warm interpreter (:mod:`script_server`); what a cold interpreter
+imports is checked with real ones. Every run is seeded and short.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+import script_server
 import torch
 from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ConfigAttributeError, ValidationError
@@ -47,16 +49,20 @@ SUMMARY_KEYS = {
 }
 
 
-def run_script(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+def run_script(*args: str, timeout: float = 120, cold: bool = False) -> subprocess.CompletedProcess:
+    """``python scripts/train.py *args``, forked from a warm interpreter (:mod:`script_server`), or
+    ``cold``: a new interpreter (joblib's loky workers do not start from a forkserver's child)."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg"}
-    return subprocess.run(
-        [sys.executable, str(SCRIPT), *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=ROOT,
-        env=env,
-    )
+    if cold:
+        return subprocess.run(
+            [sys.executable, str(SCRIPT), *args],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            cwd=ROOT,
+            env=env,
+        )
+    return script_server.run(SCRIPT, *args, cwd=ROOT, env=env, timeout=timeout)
 
 
 def last_line(text: str) -> str:
@@ -289,13 +295,7 @@ def sigkill_after_first_checkpoint(args: list[str], run_dir: Path, *, wait: floa
     """Runs the script with ``args`` into ``run_dir``, SIGKILLs it ``wait`` s after its first
     checkpoint appears, and returns the env step of the newest checkpoint left behind."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg"}
-    process = subprocess.Popen(
-        [sys.executable, str(SCRIPT), *args, f"hydra.run.dir={run_dir}"],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    process = script_server.start(SCRIPT, *args, f"hydra.run.dir={run_dir}", cwd=ROOT, env=env)
     try:
         deadline = time.monotonic() + 90
         while not ckpt.list_checkpoints(run_dir / "checkpoints"):
@@ -397,6 +397,7 @@ def test_joblib_multirun_two_seeds(tmp_path):
         "eval.every=0",
         f"hydra.sweep.dir={sweep}",
         timeout=150,
+        cold=True,
     )
     assert result.returncode == 0, result.stderr
     summaries = [json.loads(p.read_text()) for p in sorted(sweep.glob("*/summary.json"))]
@@ -735,9 +736,7 @@ def test_cli_bad_value_is_one_line_and_a_nonzero_exit(tmp_path, override):
 def test_one_writer_per_run_directory_and_a_dead_writers_lock_is_taken_over(tmp_path):
     run_dir = tmp_path / "busy"
     args = [*QUIET, "train.total_steps=400000", "checkpoint.every=512", f"hydra.run.dir={run_dir}"]
-    process = subprocess.Popen(
-        [sys.executable, str(SCRIPT), *args], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
+    process = script_server.start(SCRIPT, *args, cwd=ROOT)
     try:
         deadline = time.monotonic() + 60
         while not ckpt.list_checkpoints(run_dir / "checkpoints"):
