@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from rltorch.control.muscle_arm import MuscleArmPID
 from rltorch.control.pid import PID
 
-__all__ = ["PID"]
+__all__ = ["PID", "MuscleArmPID"]

@@ -16,6 +16,7 @@ from rltorch.envs.fetch import FETCH_TASKS, FetchEnv, goal_reward, make_fetch
 from rltorch.envs.finite import FiniteMDPEnv
 from rltorch.envs.lqr import ScalarLQR, ScalarLQREnv
 from rltorch.envs.maze import MazeEnv, maze_mdp
+from rltorch.envs.muscle_arm import MuscleArmEnv
 from rltorch.envs.pendulum import DCMotorPendulumEnv, TorchPendulumEnv
 from rltorch.envs.space import SpaceEnv
 from rltorch.envs.spec import EnvCapabilities, attach_capabilities, describe_env
@@ -66,6 +67,7 @@ ENVIRONMENTS: dict[str, Callable[..., EnvBase]] = {
     "cartpole_cascade": CascadeCartPoleEnv,
     "lqr": ScalarLQREnv,
     "space": SpaceEnv,
+    "muscle_arm": MuscleArmEnv,
     **{task: make_fetch(task) for task in FETCH_TASKS},
 }
 
@@ -112,6 +114,7 @@ __all__ = [
     "FetchEnv",
     "FiniteMDPEnv",
     "MazeEnv",
+    "MuscleArmEnv",
     "ScalarLQR",
     "ScalarLQREnv",
     "SpaceEnv",

@@ -80,7 +80,7 @@ def build_env(
         raise ConfigError(
             f"algo={algorithm!r} needs a continuous (bounded) action space; env {cfg_env.name!r} has "
             f"discrete actions ({type(action_spec).__name__}): use algo=approx_q, or a continuous env "
-            f"(pendulum, gym_pendulum, dc_motor_pendulum, cartpole, lqr, space, the Fetch tasks)"
+            f"(pendulum, gym_pendulum, dc_motor_pendulum, cartpole, lqr, space, muscle_arm, the Fetch tasks)"
         )
     if discrete and continuous:
         env.append_transform(ActionGrid(cfg_env.num_actions))
