@@ -10,7 +10,7 @@ defaults:
   - override /approximator: mlp
 experiment: muscle_arm_actor_critic_replay
 train:
-  total_steps: 30000
+  total_steps: 20000
 env:
   num_envs: 8
 algo:
