@@ -232,31 +232,36 @@ def test_the_pid_reference_reaches_and_holds_the_targets():
 
 
 @pytest.mark.slow
-def test_a_short_cacla_run_beats_a_random_policy(tmp_path):
-    """experiment=muscle_arm_actor_critic for 40,960 env steps (seed 0): a uniformly random pressure
-    policy scores about -330 per 5 s episode (measured -333 on 32 episodes), the greedy actor better
-    than -250 at its best evaluation."""
+def test_a_short_td3_run_beats_a_random_policy(tmp_path):
+    """experiment=muscle_arm_actor_critic_replay shrunk to MLP 64-64, 2,048 env steps (1,024 random, then
+    one update per step), seed 0: a uniformly random pressure policy scores about -385 per 5 s episode
+    (32 episodes), the greedy actor at least 150 better at the end (measured -115: about 14 s on a
+    loaded core). The online CACLA preset needs far more steps to move (docs/environments.md)."""
     env = make_env("muscle_arm", batch_size=32, seed=5)
     td = env.reset()
     total = torch.zeros(32)
-    torch.manual_seed(0)
     for _ in range(env.max_steps):
         td["action"] = env.full_action_spec["action"].rand()
         td = env.step(td)
         total += td["next", "reward"].squeeze(-1)
         td = td["next"].clone()
     random_return = float(total.mean())
-    assert -380 < random_return < -280, random_return
+    assert -420 < random_return < -320, random_return
     cfg = compose_config(
         [
-            "experiment=muscle_arm_actor_critic",
+            "experiment=muscle_arm_actor_critic_replay",
             "logger=quiet",
-            "train.total_steps=40960",
-            "eval.every=10240",
+            "train.total_steps=2048",
+            "algo.learning_starts=1024",
+            "algo.batch_size=128",
+            "actor.hidden=[64,64]",
+            "approximator.hidden=[64,64]",
+            "eval.every=2048",
             "eval.episodes=16",
             "seed=0",
         ]
     )
     summary = train(cfg, tmp_path / "run")
-    best = max(h["return_mean"] for h in summary["eval_history"])
-    assert best > random_return + 80, (best, random_return)
+    final = summary["eval_history"][-1]["return_mean"]
+    print(f"random {random_return:.1f}, TD3 after 2,048 steps {final:.1f}")
+    assert final > random_return + 150, (final, random_return)
