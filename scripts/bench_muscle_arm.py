@@ -14,6 +14,8 @@ per seed): ``experiment=muscle_arm_actor_critic`` (CACLA, MLP critic), ``muscle_
 (CACLA, averaging-network critic) and ``muscle_arm_actor_critic_replay`` (TD3). References: the PID
 (``rltorch.control.MuscleArmPID``, default gains, co-contraction 2.5 bar) and a uniformly random
 pressure policy. Writes results/muscle_arm/bench_muscle_arm.md and .json. One thread, one run at a time.
+``--figure``: only the PID's reach of the first judged target, distance and pressures against time
+(docs/img/muscle_arm_reach.png).
 """
 
 from __future__ import annotations
@@ -130,6 +132,48 @@ def train_run(preset: str, seed: int, steps: int, run_dir: Path) -> dict:
     }
 
 
+@torch.no_grad()
+def plot_reach(path: Path, target: int = 0) -> None:
+    """The PID reference's reach of judged target ``target``: the end effector's distance to it and the
+    four commanded and actual pressures against time (the co-contraction, the gravity load on the
+    shoulder, the pressure lag)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    env = judge_env()
+    state = env.reset()["state"]
+    controller = pid_reference()
+    times, distances, commands, pressures = [0.0], [float(env.end_effector_distance(state)[target])], [], []
+    for k in range(env.max_steps):
+        action = controller(state, env)
+        state = env.dynamics(state, action)[0]
+        times.append((k + 1) * env.dt)
+        distances.append(float(env.end_effector_distance(state)[target]))
+        commands.append(action[target].tolist())
+        pressures.append(state[target, 4:8].tolist())
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 4.6), sharex=True)
+    top.plot(times, [100 * d for d in distances], color="k")
+    top.axhline(100 * env.tolerance, color="tab:green", linestyle="--", linewidth=0.8, label="tolerance 2 cm")
+    top.set(ylabel="distance to target (cm)", yscale="log")
+    top.legend(fontsize=7)
+    commands, pressures = torch.tensor(commands), torch.tensor(pressures)
+    for i, (name, colour) in enumerate(
+        zip(MUSCLE_NAMES, ("tab:blue", "tab:orange", "tab:purple", "tab:red"), strict=True)
+    ):
+        bottom.step(times[1:], commands[:, i], where="pre", color=colour, linewidth=0.7, alpha=0.5)
+        bottom.plot(times[1:], pressures[:, i], color=colour, label=name)
+    bottom.set(xlabel="time (s)", ylabel="pressure (bar)")
+    bottom.legend(fontsize=7, ncol=2)
+    figure.suptitle("PID reference, judged target 0: pressures (lines) and commands (steps)", fontsize=9)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+
+
+MUSCLE_NAMES = ("shoulder flexor", "shoulder extensor", "elbow flexor", "elbow extensor")
+
+
 def table(rows: list[tuple[str, dict]]) -> str:
     lines = [
         "| policy | seed | success | reach time (s) | energy (bar s) | final distance (cm) | return | train s |",
@@ -153,7 +197,11 @@ def main() -> None:
     parser.add_argument("--replay-steps", type=int, default=20_000, help="env steps per replay (TD3) run")
     parser.add_argument("--quick", action="store_true", help="one seed, 4,096 steps: the plumbing only")
     parser.add_argument("--references-only", action="store_true", help="only the PID and the random policy")
+    parser.add_argument("--figure", action="store_true", help="only draw docs/img/muscle_arm_reach.png")
     args = parser.parse_args()
+    if args.figure:
+        plot_reach(ROOT / "docs" / "img" / "muscle_arm_reach.png")
+        return
     seeds = args.seeds[:1] if args.quick else args.seeds
     torch.set_num_threads(1)
     header = (
