@@ -1,7 +1,7 @@
 """Benchmark: the actor-critics against the joint-space PID reference on env=muscle_arm (reach and hold).
 
     python scripts/bench_muscle_arm.py [--seeds 100 101 102 103 104] [--steps 200000] [--replay-steps 20000]
-                                       [--quick] [--references-only]
+                                       [--only PRESET ...] [--quick] [--references-only] [--figure]
 
 Every policy is judged on the same 100 targets that no training or evaluation saw: the first reset of a
 100-copy ``env=muscle_arm`` seeded with ``JUDGE_SEED`` = 50,000 (training seeds its copies from the run's
@@ -197,6 +197,9 @@ def main() -> None:
     parser.add_argument("--replay-steps", type=int, default=20_000, help="env steps per replay (TD3) run")
     parser.add_argument("--quick", action="store_true", help="one seed, 4,096 steps: the plumbing only")
     parser.add_argument("--references-only", action="store_true", help="only the PID and the random policy")
+    parser.add_argument(
+        "--only", nargs="+", choices=sorted(SETTINGS.values()), help="only these presets (and the references)"
+    )
     parser.add_argument("--figure", action="store_true", help="only draw docs/img/muscle_arm_reach.png")
     args = parser.parse_args()
     if args.figure:
@@ -219,6 +222,8 @@ def main() -> None:
     if not args.references_only:
         with tempfile.TemporaryDirectory() as tmp:
             for setting, preset in SETTINGS.items():
+                if args.only and preset not in args.only:
+                    continue
                 steps = 4_096 if args.quick else args.replay_steps if "replay" in preset else args.steps
                 for seed in seeds:
                     row = train_run(preset, seed, steps, Path(tmp) / f"{preset}-{seed}")
@@ -231,8 +236,9 @@ def main() -> None:
     print(text)
     if not args.quick and not args.references_only:
         OUT_DIR.mkdir(parents=True, exist_ok=True)
-        (OUT_DIR / "bench_muscle_arm.md").write_text(text)
-        (OUT_DIR / "bench_muscle_arm.json").write_text(json.dumps([{"policy": n, **r} for n, r in rows]))
+        stem = "bench_muscle_arm" + "".join(f"-{preset}" for preset in args.only or ())
+        (OUT_DIR / f"{stem}.md").write_text(text)
+        (OUT_DIR / f"{stem}.json").write_text(json.dumps([{"policy": n, **r} for n, r in rows]))
 
 
 if __name__ == "__main__":
