@@ -8,8 +8,9 @@ Every policy is judged on the same 100 targets that no training or evaluation sa
 seed, evaluations use eval.seed = 12,345, the PID gains were picked on seed 7). Each target is flown for
 the episode's 5 s (100 steps) on the exact model (``env.dynamics``), the learners by their mean action.
 Per policy: success (the end effector held within 2 cm for 1 s at some point of the episode), mean reach
-time (successes only: when the hold that succeeded began), energy (the commanded pressures summed over
-the four muscles and the episode, bar s), the mean final distance and the mean return. Learners (one run
+time (successes only: the time success is first declared minus the 1 s hold, so within one step of
+when that hold began), energy (the commanded pressures summed over the four muscles and the episode,
+bar s), the mean final distance and the mean return. Learners (one run
 per seed): ``experiment=muscle_arm_actor_critic`` (CACLA, MLP critic), ``muscle_arm_averaging_critic``
 (CACLA, averaging-network critic) and ``muscle_arm_actor_critic_replay`` (TD3). References: the PID
 (``rltorch.control.MuscleArmPID``, default gains, co-contraction 2.5 bar) and a uniformly random
