@@ -4,6 +4,7 @@
 # TD(lambda = 0.9) over 8 steps per copy per update, Adam 1e-3 both, gamma 0.95 (a reach takes about
 # 30 steps of 0.05 s), rewards scaled by 0.1, Gaussian exploration sigma = 0.3 -> 0.05 of the half-range
 # (2.5 bar) over the run. Results: scripts/bench_muscle_arm.py, docs/environments.md.
+# Measured (5 seeds x 200k steps, 100 unseen targets): 0 % held, 9-38 cm off at the end; the PID reference 100 %.
 defaults:
   - override /env: muscle_arm
   - override /algo: cacla

@@ -3,6 +3,7 @@
 # actor along dQ/du every 2 critic updates, Polyak tau 0.005), MLP 256-256 actor (tanh into [0, 5] bar) and
 # critics, 8 copies, one update per env step after 2,000 steps, gamma 0.95, rewards scaled by 0.1, Gaussian
 # exploration sigma = 0.2 of the half-range. Results: scripts/bench_muscle_arm.py, docs/environments.md.
+# Measured (5 seeds x 20k steps, 100 unseen targets): 9-41 % held (mean 21 %), 1.2 cm off at the end; the PID 100 %.
 defaults:
   - override /env: muscle_arm
   - override /algo: actor_critic_replay

@@ -8,6 +8,7 @@
 # the targets are about -4, Delta < 0 everywhere and CACLA never moves the actor (measured: the first
 # benchmark). Same actor, copies, discount, exploration and budget as the MLP critic.
 # Results: scripts/bench_muscle_arm.py, docs/environments.md.
+# Measured (5 seeds x 200k steps, 100 unseen targets): 0-1 % held, 7-11 cm off at the end; the PID reference 100 %.
 defaults:
   - override /env: muscle_arm
   - override /algo: cacla
