@@ -10,8 +10,10 @@ pressure difference dP_j = PID(q*_j, q_j) in [-max_pressure, max_pressure] bar, 
 with P_c = ``co_contraction`` fixed (the stiffness is chosen once, not per target). It reads the physical
 ``state`` of the env (angles, target), so it acts on the exact model as well as on the env. The default
 gains (kp 1 bar / rad, ki 6 bar / (rad s), kd 0.3 bar s / rad, P_c = 2.5 bar on both joints) are the best of
-a small grid on 100 targets of seed 7 (not the benchmark's): all 100 held within 2 cm for 1 s; larger kp
-or kd oscillate (the 0.1 s pressure lag sits in the loop), a lower ki leaves the gravity sag for longer.
+a small grid on 100 targets of seed 7 (not the benchmark's), picked while the joint friction was 0.2 / 0.1
+N m s / rad, where larger kp or kd oscillated (the 0.1 s pressure lag sits in the loop). At the env's
+friction 0.5 / 0.3 they hold all 100 of seed 7 within 2 cm for 1 s (reach 1.36 s on average); kp 2 or
+kd 0.5 hold all 100 too, later (1.69 s, 1.55 s), ki 3 holds 91 % (the gravity sag lasts longer).
 """
 
 from __future__ import annotations
