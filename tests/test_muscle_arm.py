@@ -173,6 +173,7 @@ def test_batched_steps_equal_per_copy_steps_and_the_snapshot_restores_the_draws(
     [
         ({"dt": 0.0}, "dt"),
         ({"substeps": 0}, "substeps"),
+        ({"substeps": 1}, "substeps"),
         ({"max_pressure": float("nan")}, "max_pressure"),
         ({"pressure_time_constant": -0.1}, "pressure_time_constant"),
         ({"turns": 0}, "turns"),

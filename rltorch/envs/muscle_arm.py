@@ -162,6 +162,11 @@ class MuscleArmEnv(BatchedTorchEnv):
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise ConfigError(f"substeps must be an integer >= 1, got {substeps!r}")
         self.substeps = substeps
+        if self.dt / substeps > 0.025:
+            raise ConfigError(
+                f"dt / substeps must be <= 0.025 s (RK4 on the stiffest co-contraction diverges above: NaN "
+                f"at 0.05 s under random pressures), got dt={dt!r}, substeps={substeps!r}"
+            )
         self.max_pressure = _number(max_pressure, "max_pressure", low=0.0, strict=True)
         self.tau = _number(pressure_time_constant, "pressure_time_constant", low=0.0, strict=True)
         self.thread_length = _number(thread_length, "thread_length", low=0.0, strict=True)
