@@ -8,6 +8,8 @@ tensordict 0.14.3). Nothing else in ``rltorch`` reads a private attribute of the
   ``Collector.state_dict`` leaves it out).
 - ``Collector._traj_pool``: the trajectory-id counter (exact resume).
 - ``<collector>._weight_sync_schemes``: left running by ``shutdown`` (a process that never ends).
+- ``SharedMemWeightSyncScheme._wait_for_ack`` / ``._ack_queues``: overridden and read by
+  ``rltorch.training.collectors.WatchedWeightSync`` (TorchRL's wait blocks for ever on a dead worker).
 - ``SoftUpdate._sources`` / ``SoftUpdate._targets``: the (source, target) parameter pairs, read
   once for a fused Polyak step.
 - ``torch._foreach_lerp_``: that fused step.
@@ -33,6 +35,14 @@ def collector_traj_pool(collector):
 def weight_sync_schemes(collector) -> dict:
     """A collector's weight-sync schemes by name (``_weight_sync_schemes``; empty where it has none)."""
     return getattr(collector, "_weight_sync_schemes", None) or {}
+
+
+def ack_queues(scheme) -> dict:
+    """A ``SharedMemWeightSyncScheme``'s acknowledgement queue of each worker (``_ack_queues``)."""
+    return scheme._ack_queues
+
+
+WAIT_FOR_ACK = "_wait_for_ack"  # overridden by rltorch.training.collectors.WatchedWeightSync
 
 
 def wandb_log_payload(logger, payload: dict, step: int) -> None:

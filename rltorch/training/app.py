@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from rltorch.errors import ConfigError
 from rltorch.training import checkpoint as ckpt
+from rltorch.training.collectors import check_ray_address
 from rltorch.training.config import validate_values
 from rltorch.training.judge import judge_policy
 from rltorch.training.logging import RunLogger, config_markdown, flatten_config
@@ -68,6 +69,8 @@ def check_config(cfg) -> None:
                 f"collector.num_workers ({workers}) must divide env.num_envs ({cfg.env.num_envs}) and "
                 f"algo.frames_per_batch ({algo.frames_per_batch})"
             )
+        if collector.ray_address is not None:
+            check_ray_address(str(collector.ray_address))
     check_tracker(cfg.logger)
     judge = cfg.get("judge")
     if judge is not None and int(judge.episodes) > 0:

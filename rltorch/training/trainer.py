@@ -18,20 +18,24 @@ from pathlib import Path
 import torch
 from tensordict import TensorDictBase
 
+from rltorch.errors import ConfigError
 from rltorch.training import checkpoint as ckpt
 from rltorch.training.collectors import (
+    WorkerFailed,
     build_collector,
     collection_state,
     flatten_batch,
+    non_finite_output,
     restore_collection,
     shutdown_collector,
+    watched_batches,
 )
 from rltorch.training.evaluation import EvalResult
 from rltorch.training.hooks import POINTS, Evaluate, LogScalars, LogSurfaces, default_hooks
 from rltorch.training.logging import RunLogger
 from rltorch.training.metrics import Counters, EpisodeTracker, UpdateWindow, non_finite
 from rltorch.training.parts import Parts
-from rltorch.training.rundir import CHECKPOINT_DIR
+from rltorch.training.rundir import CHECKPOINT_DIR, WORKER_LOG
 from rltorch.training.state import fingerprint
 
 log = logging.getLogger("rltorch.train")
@@ -95,7 +99,9 @@ class Trainer:
         collector = None
         if algorithm.collects:
             random_frames = max(algorithm.learning_starts - counters.env_steps, 0)
-            collector = self.collector = build_collector(cfg, self.parts, random_frames=random_frames)
+            collector = self.collector = build_collector(
+                cfg, self.parts, random_frames=random_frames, worker_log=self.run_dir / WORKER_LOG
+            )
         if state is not None:
             log.info("resumed %s at %s %d", self.run_dir, self.unit, self.step)
             if collector is not None and not self.resume_collection(state):
@@ -120,6 +126,8 @@ class Trainer:
             if collector is not None:
                 self.final_collection = self.collection_state(collector)  # for the final checkpoint
             self.collector = None
+        except WorkerFailed as failure:
+            raise ConfigError(f"{failure}; {self.stop_checkpoint()}") from None
         finally:
             if collector is not None:
                 shutdown_collector(collector, int(cfg.train.num_threads))
@@ -130,7 +138,11 @@ class Trainer:
 
     def batches(self, collector):
         if collector is not None:
-            return iter(collector) if self.step < self.budget else iter(())
+            return (
+                watched_batches(self.cfg, collector, self.run_dir / WORKER_LOG)
+                if self.step < self.budget
+                else iter(())
+            )
         return self._sweeps()
 
     def _sweeps(self):
@@ -144,6 +156,9 @@ class Trainer:
             self.learn(None, 1)
             return
         batch = flatten_batch(batch)
+        bad = non_finite_output(batch, counters.env_steps)
+        if bad is not None:
+            raise ConfigError(f"env {self.parts.info.name!r} returned {bad}; stopping, {self.last_good()}")
         frames = batch.numel()
         counters.env_steps += frames
         algorithm.observe(frames)
@@ -155,9 +170,7 @@ class Trainer:
             frames, counters.env_steps, counters.update_credit
         )
         if count:
-            self.learn(data, count)
-            if self.cfg.collector.backend == "ray":  # the async collector syncs before every batch itself
-                collector.update_policy_weights_()
+            self.learn(data, count)  # the async and Ray collectors send the new weights before the next batch
 
     def learn(self, data: TensorDictBase | None, count: int) -> None:
         """``count`` updates: on replayed minibatches, or (online learners, planners) on ``data`` itself."""
@@ -237,6 +250,19 @@ class Trainer:
         ckpt.prune_checkpoints(directory, self.cfg.checkpoint.keep)
         self.saved = (self.step, path)
         return path
+
+    def stop_checkpoint(self) -> str:
+        """The checkpoint of this batch boundary (unless the checkpoint hook just wrote it), for a
+        run stopped by a dead collector worker: what a resume continues."""
+        path = self.saved[1] if self.saved is not None and self.saved[0] == self.step else self.save()
+        return f"checkpoint {path} written, continue with resume={self.run_dir}"
+
+    def last_good(self) -> str:
+        """Where a run stopped by its env continues: the newest checkpoint, written before the failure."""
+        latest = ckpt.latest_checkpoint(self.run_dir / CHECKPOINT_DIR)
+        if latest is None:
+            return "no checkpoint was written before it"
+        return f"the checkpoints before it are intact (resume={self.run_dir} continues from {latest.name})"
 
     def preempt(self):
         """The checkpoint of this batch boundary (unless the checkpoint hook just wrote it), as the

@@ -1,0 +1,270 @@
+"""Workers that die and envs that fail (issue 22 §2): a collector worker killed or raising mid-batch,
+a Ray actor killed, a Ray head that is not there, an env returning NaN or overflowing. Each stops
+the run with one line naming what failed and how to continue; never a hang, never a traceback;
+the checkpoints before it are intact and ``resume=`` continues the run.
+
+The failures are real: SIGKILL of the worker's pid, ``ray.kill`` of an actor, an unstable plant
+(``env=lqr`` with ``a = 16``), and an env that raises or returns NaN inside the worker process
+(:mod:`faulty_envs`, imported there by name).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rltorch.errors import ConfigError
+from rltorch.training import checkpoint as ckpt
+from rltorch.training import collectors, compose_config, train
+from rltorch.training import trainer as trainer_module
+from rltorch.training.state import load_run_config
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = [
+    "experiment=smoke",
+    "logger=quiet",
+    "train.total_steps=512",
+    "eval.every=256",
+    "eval.episodes=2",
+    "checkpoint.every=128",
+    "checkpoint.keep=10",
+]
+ASYNC = [*SMALL, "collector.backend=async"]
+
+
+def checkpoint_steps(run_dir: Path) -> list[int]:
+    return [
+        ckpt.load_checkpoint(p)["counters"]["env_steps"]
+        for p in ckpt.list_checkpoints(run_dir / "checkpoints")
+    ]
+
+
+def at_step(monkeypatch, steps: int, action) -> None:
+    """``action(trainer)`` once the batch ending at env step ``steps`` is learned from."""
+    advance = trainer_module.Trainer.advance
+
+    def advanced(self, *args):
+        advance(self, *args)
+        if self.counters.env_steps == steps:
+            action(self)
+
+    monkeypatch.setattr(trainer_module.Trainer, "advance", advanced)
+
+
+def with_fault(monkeypatch, **fault) -> None:
+    """The async worker's env (only there: the collector builds it) gets a :class:`faulty_envs.Fault`."""
+    from faulty_envs import faulty_build_env
+
+    monkeypatch.setattr(collectors, "build_env", functools.partial(faulty_build_env, fault=fault))
+
+
+# --- collector.backend=async ----------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+@pytest.mark.timeout(120)
+def test_a_worker_killed_mid_batch_stops_with_one_error_and_a_checkpoint_and_resume_finishes(
+    tmp_path, monkeypatch
+):
+    """SIGKILL of the worker while it collects the batch after env step 320: the run writes the
+    checkpoint of step 320 and stops with one line naming the worker and the signal."""
+    run_dir = tmp_path / "run"
+    killed = {}
+
+    def kill(trainer):
+        killed["pid"] = trainer.collector.procs[0].pid
+        os.kill(killed["pid"], signal.SIGKILL)
+
+    at_step(monkeypatch, 320, kill)
+    with pytest.raises(ConfigError) as error:
+        train(compose_config(ASYNC), run_dir)
+    monkeypatch.undo()
+    written = ckpt.checkpoint_path(run_dir / "checkpoints", 320)
+    assert str(error.value) == (
+        f"collector.backend=async: the collector worker (pid {killed['pid']}, env 'pendulum') was killed "
+        f"by SIGKILL; checkpoint {written} written, continue with resume={run_dir}"
+    )
+    assert checkpoint_steps(run_dir) == [128, 256, 320]
+    summary = train(compose_config(ASYNC), run_dir, resume=True)
+    assert (summary["env_steps"], summary["segments"]) == (512, 2)
+
+
+DRIVER = """
+import functools, sys
+sys.path[:0] = [{root!r}, {tests!r}]
+from faulty_envs import faulty_build_env
+from rltorch import cli
+from rltorch.training import collectors
+
+collectors.build_env = functools.partial(faulty_build_env, fault={{"at": 44, "kind": "raise"}})
+if __name__ == "__main__":  # the spawned worker imports this module again, as __mp_main__
+    sys.argv = ["train.py", *{args!r}]
+    cli.train()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+@pytest.mark.timeout(120)
+def test_an_env_raising_in_the_worker_is_one_error_line_naming_it_and_resume_finishes(tmp_path):
+    """The worker's env raises at its 44th step (the batch after env step 320), from the command
+    line: exit 2 and one ``error:`` line naming the exception; its traceback is in the run
+    directory's ``collector_worker.log``, not on the console."""
+    run_dir = tmp_path / "run"
+    driver = tmp_path / "driver.py"
+    args = [*ASYNC, f"hydra.run.dir={run_dir}"]
+    driver.write_text(DRIVER.format(root=str(ROOT), tests=str(ROOT / "tests"), args=args))
+    done = subprocess.run(
+        [sys.executable, str(driver)],
+        cwd=ROOT,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+        capture_output=True,
+        text=True,
+        timeout=100,
+    )
+    assert done.returncode == 2, done.stderr
+    lines = [line for line in done.stderr.strip().splitlines() if "[INFO]" not in line]  # torchrl's log
+    log = run_dir / "collector_worker.log"
+    written = ckpt.checkpoint_path(run_dir / "checkpoints", 320)
+    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert re.fullmatch(
+        rf"error: collector\.backend=async: the collector worker \(pid \d+, env 'pendulum'\) raised "
+        rf"RuntimeError: the simulation became unstable at step 44 \(its traceback: {re.escape(str(log))}\); "
+        rf"checkpoint {re.escape(str(written))} written, continue with resume={re.escape(str(run_dir))}",
+        lines[0],
+    ), lines[0]
+    assert "Traceback" in log.read_text()
+    assert checkpoint_steps(run_dir) == [128, 256, 320]
+    summary = train(load_run_config(run_dir), run_dir, resume=True)
+    assert (summary["env_steps"], summary["segments"]) == (512, 2)
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+@pytest.mark.timeout(60)
+def test_a_worker_dead_before_the_weights_are_sent_is_found_not_waited_for():
+    """TorchRL's weight sync waits for the worker's acknowledgement with no timeout: a worker that
+    died before it would hang the run for ever. The wait checks the worker every second."""
+    from rltorch.training.collectors import WorkerFailed, build_collector, shutdown_collector
+    from rltorch.training.parts import build_parts
+
+    cfg = compose_config(ASYNC)
+    parts = build_parts(cfg, env_seed=0)
+    collector = build_collector(cfg, parts, random_frames=0)
+    try:
+        next(iter(collector))
+        worker = collector.procs[0]
+        os.kill(worker.pid, signal.SIGKILL)
+        worker.join(10)
+        start = time.monotonic()
+        with pytest.raises(WorkerFailed, match="the worker ended while receiving the new weights"):
+            collector.update_policy_weights_()
+        assert time.monotonic() - start < 5
+    finally:
+        shutdown_collector(collector, 1)
+        parts.env.close()
+
+
+# --- the env failing ---------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+@pytest.mark.timeout(120)
+def test_a_nan_observation_from_the_worker_env_names_the_env_copy_and_step(tmp_path, monkeypatch):
+    """NaN in copy 5's observation at the worker env's 44th step (the 4th step of the batch after
+    env step 320): one error naming them; nothing after the checkpoint of step 256 is written."""
+    run_dir = tmp_path / "run"
+    with_fault(monkeypatch, at=44, copy=5, kind="nan")
+    with pytest.raises(ConfigError) as error:
+        train(compose_config(ASYNC), run_dir)
+    assert str(error.value) == (
+        "env 'pendulum' returned a non-finite observation (nan) at copy 5 (step 44 of its episode, env step "
+        f"352 of the run); stopping, the checkpoints before it are intact (resume={run_dir} continues from "
+        "step_0000000256.pt)"
+    )
+    assert checkpoint_steps(run_dir) == [128, 256]
+    assert not (run_dir / "summary.json").exists()
+
+
+def test_an_unstable_plant_stops_the_run_naming_the_env_copy_and_step(tmp_path):
+    """``env=lqr`` with a = 16: x grows 16-fold a step until its cost overflows (-inf), in this process
+    (``collector.backend=local``); the checkpoints written before are intact and no later one is."""
+    run_dir = tmp_path / "run"
+    cfg = compose_config([*SMALL, "env=lqr", "+env.kwargs.a=16.0", "checkpoint.every=64", "eval.every=0"])
+    with pytest.raises(ConfigError) as error:
+        train(cfg, run_dir)
+    found = re.fullmatch(
+        r"env 'lqr' returned a non-finite (next\.)?reward \(-inf\)(, [\w.]+ \([-\w.]+\))* at copy (\d) \(step (\d+) "
+        rf"of its episode, env step (\d+) of the run\); stopping, the checkpoints before it are intact "
+        rf"\(resume={re.escape(str(run_dir))} continues from (step_\d+\.pt)\)",
+        str(error.value),
+    )
+    assert found, str(error.value)
+    copy, episode_step, env_step, latest = int(found[3]), int(found[4]), int(found[5]), found[6]
+    assert env_step == 8 * episode_step and 0 <= copy < 8  # one episode, 8 copies stepped together
+    steps = checkpoint_steps(run_dir)
+    assert steps and steps[-1] < env_step and latest == ckpt.checkpoint_path(Path(), steps[-1]).name
+    assert not (run_dir / "summary.json").exists()
+
+
+# --- collector.backend=ray ----------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+@pytest.mark.timeout(300)
+def test_a_ray_actor_killed_mid_collection_stops_with_one_error_and_a_checkpoint(tmp_path, monkeypatch):
+    """``ray.kill`` of one of two actors (local Ray, 2 CPUs) after env step 320: the run writes the
+    checkpoint of step 320 and stops with one line; resumed, new actors finish it."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+    overrides = [*SMALL, "collector.backend=ray", "collector.num_workers=2", "collector.cpus_per_worker=1"]
+    overrides += ["collector.memory_per_worker=500000000"]
+    run_dir = tmp_path / "run"
+    try:
+        at_step(monkeypatch, 320, lambda trainer: ray.kill(trainer.collector.remote_collectors[0]))
+        with pytest.raises(ConfigError) as error:
+            train(compose_config(overrides), run_dir)
+        monkeypatch.undo()
+        written = ckpt.checkpoint_path(run_dir / "checkpoints", 320)
+        assert re.fullmatch(
+            rf"collector\.backend=ray: a collector actor died \(\w+: [^\n]+\) on the local Ray; checkpoint "
+            rf"{re.escape(str(written))} written, continue with resume={re.escape(str(run_dir))}",
+            str(error.value),
+        ), str(error.value)
+        assert checkpoint_steps(run_dir) == [128, 256, 320]
+        summary = train(compose_config(overrides), run_dir, resume=True)
+        assert (summary["env_steps"], summary["segments"]) == (512, 2)
+    finally:
+        ray.shutdown()
+
+
+def test_no_ray_head_at_collector_ray_address_is_one_error_naming_it(tmp_path):
+    """Nothing listens at the address: one error at once (``ray.init`` would retry for minutes),
+    before the run directory is made."""
+    pytest.importorskip("ray")
+    with socket.socket() as probe:  # a port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    address = f"127.0.0.1:{port}"
+    cfg = compose_config([*SMALL, "collector.backend=ray", f"collector.ray_address={address}"])
+    start = time.monotonic()
+    with pytest.raises(ConfigError) as error:
+        train(cfg, tmp_path / "run")
+    assert time.monotonic() - start < 10
+    assert str(error.value) == (
+        f"collector.ray_address={address!r}: no Ray head node answers there (Connection refused); start one "
+        "(ray start --head) or set collector.ray_address=null for a local Ray"
+    )
+    assert not (tmp_path / "run").exists()
