@@ -95,3 +95,23 @@ def test_wandb_logger_log_payload_takes_a_payload_and_a_step():
     assert list(parameters)[:2] == ["self", "payload"] and "step" in parameters, (
         f"torchrl WandbLogger._log_payload changed its signature: {list(parameters)}"
     )
+
+
+def test_shared_mem_weight_sync_waits_for_acks_on_per_worker_queues():
+    from torchrl.weight_update import SharedMemWeightSyncScheme
+
+    from rltorch.training.collectors import WatchedWeightSync
+
+    method = getattr(SharedMemWeightSyncScheme, compat.WAIT_FOR_ACK, None)
+    assert method is not None, "torchrl SharedMemWeightSyncScheme._wait_for_ack is gone"
+    parameters = list(inspect.signature(method).parameters)
+    assert parameters == ["self", "worker_ids", "timeout"], (
+        f"torchrl SharedMemWeightSyncScheme._wait_for_ack changed its signature: {parameters}"
+    )
+    assert compat.WAIT_FOR_ACK in vars(WatchedWeightSync)
+    assert "_wait_for_ack(" in inspect.getsource(SharedMemWeightSyncScheme.send), (
+        "torchrl SharedMemWeightSyncScheme.send no longer waits through _wait_for_ack"
+    )
+    assert compat.ack_queues(SharedMemWeightSyncScheme()) == {}, (
+        "SharedMemWeightSyncScheme._ack_queues changed"
+    )
