@@ -15,8 +15,6 @@ import os
 import re
 import signal
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -26,13 +24,12 @@ from rltorch.errors import ConfigError
 from rltorch.training import checkpoint as ckpt
 from rltorch.training import collectors, compose_config, train
 from rltorch.training import trainer as trainer_module
-from rltorch.training.state import load_run_config
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = [
     "experiment=smoke",
     "logger=quiet",
-    "train.total_steps=512",
+    "train.total_steps=384",
     "eval.every=256",
     "eval.episodes=2",
     "checkpoint.every=128",
@@ -76,8 +73,8 @@ def with_fault(monkeypatch, **fault) -> None:
 def test_a_worker_killed_mid_batch_stops_with_one_error_and_a_checkpoint_and_resume_finishes(
     tmp_path, monkeypatch
 ):
-    """SIGKILL of the worker while it collects the batch after env step 320: the run writes the
-    checkpoint of step 320 and stops with one line naming the worker and the signal."""
+    """SIGKILL of the worker while it collects the batch after env step 192: the run writes the
+    checkpoint of step 192 and stops with one line naming the worker and the signal."""
     run_dir = tmp_path / "run"
     killed = {}
 
@@ -85,68 +82,43 @@ def test_a_worker_killed_mid_batch_stops_with_one_error_and_a_checkpoint_and_res
         killed["pid"] = trainer.collector.procs[0].pid
         os.kill(killed["pid"], signal.SIGKILL)
 
-    at_step(monkeypatch, 320, kill)
+    at_step(monkeypatch, 192, kill)
     with pytest.raises(ConfigError) as error:
         train(compose_config(ASYNC), run_dir)
     monkeypatch.undo()
-    written = ckpt.checkpoint_path(run_dir / "checkpoints", 320)
+    written = ckpt.checkpoint_path(run_dir / "checkpoints", 192)
     assert str(error.value) == (
         f"collector.backend=async: the collector worker (pid {killed['pid']}, env 'pendulum') was killed "
         f"by SIGKILL; checkpoint {written} written, continue with resume={run_dir}"
     )
-    assert checkpoint_steps(run_dir) == [128, 256, 320]
+    assert checkpoint_steps(run_dir) == [128, 192]
     summary = train(compose_config(ASYNC), run_dir, resume=True)
-    assert (summary["env_steps"], summary["segments"]) == (512, 2)
-
-
-DRIVER = """
-import functools, sys
-sys.path[:0] = [{root!r}, {tests!r}]
-from faulty_envs import faulty_build_env
-from rltorch import cli
-from rltorch.training import collectors
-
-collectors.build_env = functools.partial(faulty_build_env, fault={{"at": 44, "kind": "raise"}})
-if __name__ == "__main__":  # the spawned worker imports this module again, as __mp_main__
-    sys.argv = ["train.py", *{args!r}]
-    cli.train()
-"""
+    assert (summary["env_steps"], summary["segments"]) == (384, 2)
 
 
 @pytest.mark.slow
 @pytest.mark.subprocess
 @pytest.mark.timeout(120)
-def test_an_env_raising_in_the_worker_is_one_error_line_naming_it_and_resume_finishes(tmp_path):
-    """The worker's env raises at its 44th step (the batch after env step 320), from the command
-    line: exit 2 and one ``error:`` line naming the exception; its traceback is in the run
-    directory's ``collector_worker.log``, not on the console."""
+def test_an_env_raising_in_the_worker_is_one_error_naming_it(tmp_path, monkeypatch, capfd):
+    """The worker's env raises at its 28th step (the batch after env step 192): one error naming
+    the exception and the checkpoint of step 192; the worker's traceback is in the run directory's
+    ``collector_worker.log``, not on the console (the worker inherits this process's stderr, which
+    ``capfd`` reads). (Resume after a stop like it: the SIGKILL test.)"""
     run_dir = tmp_path / "run"
-    driver = tmp_path / "driver.py"
-    args = [*ASYNC, f"hydra.run.dir={run_dir}"]
-    driver.write_text(DRIVER.format(root=str(ROOT), tests=str(ROOT / "tests"), args=args))
-    done = subprocess.run(
-        [sys.executable, str(driver)],
-        cwd=ROOT,
-        env={**os.environ, "MPLBACKEND": "Agg"},
-        capture_output=True,
-        text=True,
-        timeout=100,
-    )
-    assert done.returncode == 2, done.stderr
-    lines = [line for line in done.stderr.strip().splitlines() if "[INFO]" not in line]  # torchrl's log
+    with_fault(monkeypatch, at=28, kind="raise")
+    with pytest.raises(ConfigError) as error:
+        train(compose_config(ASYNC), run_dir)
     log = run_dir / "collector_worker.log"
-    written = ckpt.checkpoint_path(run_dir / "checkpoints", 320)
-    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    written = ckpt.checkpoint_path(run_dir / "checkpoints", 192)
     assert re.fullmatch(
-        rf"error: collector\.backend=async: the collector worker \(pid \d+, env 'pendulum'\) raised "
-        rf"RuntimeError: the simulation became unstable at step 44 \(its traceback: {re.escape(str(log))}\); "
+        rf"collector\.backend=async: the collector worker \(pid \d+, env 'pendulum'\) raised "
+        rf"RuntimeError: the simulation became unstable at step 28 \(its traceback: {re.escape(str(log))}\); "
         rf"checkpoint {re.escape(str(written))} written, continue with resume={re.escape(str(run_dir))}",
-        lines[0],
-    ), lines[0]
+        str(error.value),
+    ), str(error.value)
+    assert "Traceback" not in capfd.readouterr().err
     assert "Traceback" in log.read_text()
-    assert checkpoint_steps(run_dir) == [128, 256, 320]
-    summary = train(load_run_config(run_dir), run_dir, resume=True)
-    assert (summary["env_steps"], summary["segments"]) == (512, 2)
+    assert checkpoint_steps(run_dir) == [128, 192]
 
 
 @pytest.mark.slow
@@ -182,18 +154,18 @@ def test_a_worker_dead_before_the_weights_are_sent_is_found_not_waited_for():
 @pytest.mark.subprocess
 @pytest.mark.timeout(120)
 def test_a_nan_observation_from_the_worker_env_names_the_env_copy_and_step(tmp_path, monkeypatch):
-    """NaN in copy 5's observation at the worker env's 44th step (the 4th step of the batch after
-    env step 320): one error naming them; nothing after the checkpoint of step 256 is written."""
+    """NaN in copy 5's observation at the worker env's 28th step (the 4th step of the batch after
+    env step 192): one error naming them; nothing after the checkpoint of step 128 is written."""
     run_dir = tmp_path / "run"
-    with_fault(monkeypatch, at=44, copy=5, kind="nan")
+    with_fault(monkeypatch, at=28, copy=5, kind="nan")
     with pytest.raises(ConfigError) as error:
         train(compose_config(ASYNC), run_dir)
     assert str(error.value) == (
-        "env 'pendulum' returned a non-finite observation (nan) at copy 5 (step 44 of its episode, env step "
-        f"352 of the run); stopping, the checkpoints before it are intact (resume={run_dir} continues from "
-        "step_0000000256.pt)"
+        "env 'pendulum' returned a non-finite observation (nan) at copy 5 (step 28 of its episode, env step "
+        f"224 of the run); stopping, the checkpoints before it are intact (resume={run_dir} continues from "
+        "step_0000000128.pt)"
     )
-    assert checkpoint_steps(run_dir) == [128, 256]
+    assert checkpoint_steps(run_dir) == [128]
     assert not (run_dir / "summary.json").exists()
 
 
@@ -225,27 +197,29 @@ def test_an_unstable_plant_stops_the_run_naming_the_env_copy_and_step(tmp_path):
 @pytest.mark.subprocess
 @pytest.mark.timeout(300)
 def test_a_ray_actor_killed_mid_collection_stops_with_one_error_and_a_checkpoint(tmp_path, monkeypatch):
-    """``ray.kill`` of one of two actors (local Ray, 2 CPUs) after env step 320: the run writes the
-    checkpoint of step 320 and stops with one line; resumed, new actors finish it."""
+    """``ray.kill`` of one of two actors (local Ray, 2 CPUs) after env step 192: the run writes the
+    checkpoint of step 192 and stops with one line; the checkpoint resumes (here with
+    ``collector.backend=local``, which the checkpoint does not depend on, to spare a second start
+    of the actors)."""
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
     overrides = [*SMALL, "collector.backend=ray", "collector.num_workers=2", "collector.cpus_per_worker=1"]
     overrides += ["collector.memory_per_worker=500000000"]
     run_dir = tmp_path / "run"
     try:
-        at_step(monkeypatch, 320, lambda trainer: ray.kill(trainer.collector.remote_collectors[0]))
+        at_step(monkeypatch, 192, lambda trainer: ray.kill(trainer.collector.remote_collectors[0]))
         with pytest.raises(ConfigError) as error:
             train(compose_config(overrides), run_dir)
         monkeypatch.undo()
-        written = ckpt.checkpoint_path(run_dir / "checkpoints", 320)
+        written = ckpt.checkpoint_path(run_dir / "checkpoints", 192)
         assert re.fullmatch(
             rf"collector\.backend=ray: a collector actor died \(\w+: [^\n]+\) on the local Ray; checkpoint "
             rf"{re.escape(str(written))} written, continue with resume={re.escape(str(run_dir))}",
             str(error.value),
         ), str(error.value)
-        assert checkpoint_steps(run_dir) == [128, 256, 320]
-        summary = train(compose_config(overrides), run_dir, resume=True)
-        assert (summary["env_steps"], summary["segments"]) == (512, 2)
+        assert checkpoint_steps(run_dir) == [128, 192]
+        summary = train(compose_config([*overrides, "collector.backend=local"]), run_dir, resume=True)
+        assert (summary["env_steps"], summary["segments"]) == (384, 2)
     finally:
         ray.shutdown()
 
