@@ -252,10 +252,8 @@ class Trainer:
         return path
 
     def stop_checkpoint(self) -> str:
-        """The checkpoint of this batch boundary (unless the checkpoint hook just wrote it), for a
-        run stopped by a dead collector worker: what a resume continues."""
-        path = self.saved[1] if self.saved is not None and self.saved[0] == self.step else self.save()
-        return f"checkpoint {path} written, continue with resume={self.run_dir}"
+        """:meth:`boundary_checkpoint` of a run stopped by a dead collector worker: what a resume continues."""
+        return f"checkpoint {self.boundary_checkpoint()} written, continue with resume={self.run_dir}"
 
     def last_good(self) -> str:
         """Where a run stopped by its env continues: the newest checkpoint, written before the failure."""
@@ -264,11 +262,13 @@ class Trainer:
             return "no checkpoint was written before it"
         return f"the checkpoints before it are intact (resume={self.run_dir} continues from {latest.name})"
 
+    def boundary_checkpoint(self) -> Path:
+        """The checkpoint of this batch boundary, written unless the checkpoint hook just wrote it."""
+        return self.saved[1] if self.saved is not None and self.saved[0] == self.step else self.save()
+
     def preempt(self):
-        """The checkpoint of this batch boundary (unless the checkpoint hook just wrote it), as the
-        :class:`~rltorch.training.signals.Preempted` the run stops with."""
-        path = self.saved[1] if self.saved is not None and self.saved[0] == self.step else self.save()
-        return self.stop.preempted(self.step, path)
+        """:meth:`boundary_checkpoint`, as the :class:`~rltorch.training.signals.Preempted` the run stops with."""
+        return self.stop.preempted(self.step, self.boundary_checkpoint())
 
     # -- the end --------------------------------------------------------------------------------
     def finish(self) -> dict:
