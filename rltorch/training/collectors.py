@@ -223,6 +223,7 @@ def _ray_collector(cfg, parts, env_kwargs: dict, common: dict):
         remote_configs={
             "num_cpus": float(cfg.collector.cpus_per_worker),
             "memory": int(cfg.collector.memory_per_worker),
+            "max_restarts": 0,  # a lost actor stops the run (a restarted one would act with its first weights)
         },
         num_collectors=workers,
         sync=True,
