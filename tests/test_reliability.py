@@ -197,22 +197,24 @@ def test_sigterm_mid_fetch_reach_her_run_then_resume_equals_the_uninterrupted_ru
 
 @pytest.mark.slow
 @pytest.mark.subprocess
-def test_a_signal_to_every_process_of_the_job_stops_an_async_collector_run_cleanly(tmp_path):
-    """A scheduler signals the whole job: the async collector's worker ignores SIGUSR1 and the
-    main process stops the run with its checkpoint; resume completes it (async copies restart, so
-    the values are not compared)."""
+@pytest.mark.parametrize("signum", [signal.SIGUSR1, signal.SIGTERM], ids=["USR1", "TERM"])
+def test_a_signal_to_every_process_of_the_job_stops_an_async_collector_run_cleanly(tmp_path, signum):
+    """A scheduler signals the whole job: the async collector's worker ignores SIGUSR1 (SIGTERM ends
+    it, and the run, which noted the signal, stops as signalled rather than as a dead worker) and
+    the main process stops the run with its checkpoint; resume completes it (async copies restart,
+    so the values are not compared)."""
     run_dir = tmp_path / "run"
     process = start_script(
         *RUN, "collector.backend=async", f"hydra.run.dir={run_dir}", start_new_session=True
     )
     try:
         wait_for_checkpoint(process, run_dir)
-        os.killpg(process.pid, signal.SIGUSR1)
+        os.killpg(process.pid, signum)
         _, stderr = process.communicate(timeout=60)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
-    assert process.returncode == 128 + signal.SIGUSR1, stderr
+    assert process.returncode == 128 + signum, stderr
     assert "Traceback" not in stderr and STOPPED.match(stderr.strip().splitlines()[-1]), stderr
     summary = train(load_run_config(run_dir), run_dir, resume=True)
     assert (summary["env_steps"], summary["segments"]) == (1024, 2)

@@ -127,6 +127,8 @@ class Trainer:
                 self.final_collection = self.collection_state(collector)  # for the final checkpoint
             self.collector = None
         except WorkerFailed as failure:
+            if self.stop is not None and self.stop.signum is not None:
+                raise self.preempt() from None  # a scheduler's signal to the whole job ended the worker too
             raise ConfigError(f"{failure}; {self.stop_checkpoint()}") from None
         finally:
             if collector is not None:
