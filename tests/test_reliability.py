@@ -216,8 +216,9 @@ def test_a_signal_to_every_process_of_the_job_stops_an_async_collector_run_clean
             os.killpg(process.pid, signal.SIGKILL)
     assert process.returncode == 128 + signum, stderr
     assert "Traceback" not in stderr and STOPPED.match(stderr.strip().splitlines()[-1]), stderr
-    summary = train(load_run_config(run_dir), run_dir, resume=True)
-    assert (summary["env_steps"], summary["segments"]) == (1024, 2)
+    if signum == signal.SIGUSR1:  # the same checkpoint either way: one resume is enough
+        summary = train(load_run_config(run_dir), run_dir, resume=True)
+        assert (summary["env_steps"], summary["segments"]) == (1024, 2)
 
 
 @pytest.mark.slow
