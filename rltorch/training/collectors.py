@@ -180,17 +180,22 @@ def _how_it_ended(exitcode: int, worker_log: Path | None) -> str:
             return f"was killed by {signal.Signals(-exitcode).name}"
         except ValueError:
             return f"was killed by signal {-exitcode}"
-    last = _last_line(worker_log)
-    if last is not None:
-        return f"raised {last} (its traceback: {worker_log})"
-    return f"exited with status {exitcode}"
+    raised = _raised(worker_log)
+    if raised is not None:
+        return f"raised {raised} (its traceback: {worker_log})"
+    return f"exited with status {exitcode}" + ("" if worker_log is None else f" (its output: {worker_log})")
 
 
-def _last_line(path: Path | None) -> str | None:
+def _raised(path: Path | None) -> str | None:
+    """The exception line (``RuntimeError: ...``) of the last traceback in ``path``, if any."""
     if path is None or not path.is_file():
         return None
-    lines = [line for line in path.read_text(errors="replace").splitlines() if line.strip()]
-    return lines[-1].strip() if lines else None
+    text = path.read_text(errors="replace")
+    start = text.rfind("Traceback (most recent call last):")
+    if start < 0:
+        return None
+    lines = [line for line in text[start:].splitlines()[1:] if line.strip() and not line.startswith(" ")]
+    return lines[0].strip() if lines else None
 
 
 def _ray_collector(cfg, parts, env_kwargs: dict, common: dict):
