@@ -1,9 +1,20 @@
 import os
 
 import pytest
+import script_server
 import torch
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+script_server.warm_start_method()
+
+
+@pytest.fixture(scope="session")
+def local_ray():
+    """One local Ray (2 CPUs) per test worker, shared by every Ray test: each start costs seconds."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+    yield ray
+    ray.shutdown()
 
 
 @pytest.fixture(autouse=True)

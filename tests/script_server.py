@@ -42,6 +42,14 @@ def _context():
     return _CONTEXT
 
 
+def warm_start_method() -> None:
+    """Makes the warm forkserver this process's multiprocessing start method, so TorchRL's
+    collector workers started by in-process runs fork from it too (TorchRL follows a start method
+    set globally; a run's own process, as the app starts it, spawns its workers)."""
+    _context()
+    multiprocessing.set_start_method("forkserver", force=True)
+
+
 def limit_file_size(limit: int) -> None:
     """RLIMIT_FSIZE of ``limit`` bytes, SIGXFSZ ignored: an oversized write fails with EFBIG."""
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)

@@ -196,32 +196,30 @@ def test_an_unstable_plant_stops_the_run_naming_the_env_copy_and_step(tmp_path):
 @pytest.mark.slow
 @pytest.mark.subprocess
 @pytest.mark.timeout(300)
-def test_a_ray_actor_killed_mid_collection_stops_with_one_error_and_a_checkpoint(tmp_path, monkeypatch):
+def test_a_ray_actor_killed_mid_collection_stops_with_one_error_and_a_checkpoint(
+    tmp_path, monkeypatch, local_ray
+):
     """``ray.kill`` of one of two actors (local Ray, 2 CPUs) after env step 192: the run writes the
     checkpoint of step 192 and stops with one line; the checkpoint resumes (here with
     ``collector.backend=local``, which the checkpoint does not depend on, to spare a second start
     of the actors)."""
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+    ray = local_ray
     overrides = [*SMALL, "collector.backend=ray", "collector.num_workers=2", "collector.cpus_per_worker=1"]
     overrides += ["collector.memory_per_worker=500000000"]
     run_dir = tmp_path / "run"
-    try:
-        at_step(monkeypatch, 192, lambda trainer: ray.kill(trainer.collector.remote_collectors[0]))
-        with pytest.raises(ConfigError) as error:
-            train(compose_config(overrides), run_dir)
-        monkeypatch.undo()
-        written = ckpt.checkpoint_path(run_dir / "checkpoints", 192)
-        assert re.fullmatch(
-            rf"collector\.backend=ray: a collector actor died \(\w+: [^\n]+\) on the local Ray; checkpoint "
-            rf"{re.escape(str(written))} written, continue with resume={re.escape(str(run_dir))}",
-            str(error.value),
-        ), str(error.value)
-        assert checkpoint_steps(run_dir) == [128, 192]
-        summary = train(compose_config([*overrides, "collector.backend=local"]), run_dir, resume=True)
-        assert (summary["env_steps"], summary["segments"]) == (384, 2)
-    finally:
-        ray.shutdown()
+    at_step(monkeypatch, 192, lambda trainer: ray.kill(trainer.collector.remote_collectors[0]))
+    with pytest.raises(ConfigError) as error:
+        train(compose_config(overrides), run_dir)
+    monkeypatch.undo()
+    written = ckpt.checkpoint_path(run_dir / "checkpoints", 192)
+    assert re.fullmatch(
+        rf"collector\.backend=ray: a collector actor died \(\w+: [^\n]+\) on the local Ray; checkpoint "
+        rf"{re.escape(str(written))} written, continue with resume={re.escape(str(run_dir))}",
+        str(error.value),
+    ), str(error.value)
+    assert checkpoint_steps(run_dir) == [128, 192]
+    summary = train(compose_config([*overrides, "collector.backend=local"]), run_dir, resume=True)
+    assert (summary["env_steps"], summary["segments"]) == (384, 2)
 
 
 def test_no_ray_head_at_collector_ray_address_is_one_error_naming_it(tmp_path):
