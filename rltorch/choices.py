@@ -27,6 +27,7 @@ INITS = ("zeros", "uniform", "normal")
 SQUASHES = ("clip", "tanh")
 COLLECTOR_BACKENDS = ("local", "async", "ray")
 MODELS = ("mlp_ensemble", "exact")  # model=: a learned ensemble or the env's own dynamics (Dyna)
+ACTOR_GRADIENTS = ("critic", "model")  # algo.actor_gradient: dQ/du from the critic or the model (SVG(1))
 TRACKERS = ("none", "csv", "mlflow", "wandb")  # logger.tracker: an experiment tracker beside TensorBoard
 WANDB_MODES = ("offline", "online")
 OBJECTIVES = ("judged.return_mean", "judged.success_rate", "eval.return_mean", "eval.success_rate")

@@ -9,7 +9,9 @@ random actions with ``exploration.random_prob``). ``loss=td3`` adds twin critics
 smoothing and a delayed actor (Fujimoto et al. 2018). The losses are
 :class:`~rltorch.objectives.deterministic.DeterministicActorCriticLoss` (TorchRL's DDPG / TD3
 quantities on plain tensor calls, tested equal to ``DDPGLoss``); with a goal-conditioned env and
-``her.enabled`` the replay buffer is TorchRL's ``HERReplayBuffer``.
+``her.enabled`` the replay buffer is TorchRL's ``HERReplayBuffer``. ``algo.actor_gradient=model``
+with a ``model=`` moves the actor along dQ_f/du of the model's lookahead r_f + gamma Q(x'_f, h(x'_f))
+instead (SVG(1), :mod:`rltorch.objectives.model_gradient`).
 """
 
 from __future__ import annotations
@@ -103,6 +105,9 @@ class ReplayActorCritic(Algorithm):
             )
             self.loss.update_targets(self.tau)
         return stats
+
+    def model_gradient_value(self):
+        return self.loss.state_value
 
     def optimizers(self) -> dict:
         return {"actor": self.actor_optimizer, "critic": self.critic_optimizer}

@@ -63,6 +63,7 @@ class Algorithm(nn.Module):
         self.info = info
         self.exploration = None  # set by learners that explore with a schedule
         self.dyna = None  # a model of the system and its imagined transitions (``model=``, attach_model)
+        self.actor_gradient = algo.get("actor_gradient", "critic")  # critic | model (SVG(1), attach_model)
         # goal-conditioned envs and algo.input_norm: networks read z = norm([x, g]) ("network_input")
         self.network_input, self.network_info = build_network_input(algo, info)
         self.gamma = check_discount(algo.gamma, "algo.gamma")
@@ -112,10 +113,34 @@ class Algorithm(nn.Module):
         return data
 
     def attach_model(self, cfg_model, name: str) -> None:
-        """``model=``: Dyna's model of the system (:mod:`rltorch.models.dyna`), once the learner is built."""
+        """``model=``: Dyna's model of the system (:mod:`rltorch.models.dyna`), once the learner is built;
+        under ``algo.actor_gradient=model`` also the actor's lookahead through it (SVG(1),
+        :mod:`rltorch.objectives.model_gradient`)."""
         from rltorch.models.dyna import build_dyna
 
         self.dyna = build_dyna(cfg_model, self.info, self, name)
+        if self.actor_gradient != "model":
+            return
+        if self.dyna is None:
+            raise ConfigError(
+                f"algo.actor_gradient=model (algo={name}) needs a model of the system: add model=mlp_ensemble, "
+                "model=local_linear or model=exact (model.dyna_ratio=0 for the model gradient alone)"
+            )
+        from rltorch.objectives.model_gradient import ModelActionValue
+
+        self.loss.lookahead = ModelActionValue(
+            self.dyna.model,
+            self.model_gradient_value(),
+            gamma=self.gamma,
+            reward_scale=self.dyna.reward_scale,
+            observation_key=self.observation_key,
+            encode=None if self.network_input is None else self.network_observation,
+        )
+
+    def model_gradient_value(self):
+        """V(z) [.., 1] of the networks' input z, which the model lookahead bootstraps from (actor-critics
+        that take ``algo.actor_gradient``)."""
+        raise NotImplementedError
 
     def prepare(self, data: TensorDictBase) -> TensorDictBase:
         """A (replayed, relabelled) batch as the networks read it: z for x and x' when they read one;

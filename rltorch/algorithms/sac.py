@@ -23,7 +23,9 @@ group each), then the targets; every loss reads alpha as it was before the updat
 Stable-Baselines3's update: it steps alpha first, but its losses read the same earlier alpha.
 Acting samples u ~ pi(.|x) under TorchRL's ``ExplorationType.RANDOM`` (the collectors); the
 evaluation policy is the mean action mid + half tanh(mu(x)). With a goal-conditioned env and
-``her.enabled`` the replay buffer is TorchRL's ``HERReplayBuffer``.
+``her.enabled`` the replay buffer is TorchRL's ``HERReplayBuffer``. ``algo.actor_gradient=model``
+with a ``model=`` replaces min_k Q_k(x, u~) in L_actor by the model's lookahead
+r_f(x, u~) + gamma V_soft(x'_f) (SVG(1), :mod:`rltorch.objectives.model_gradient`).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from rltorch.algorithms.replay import build_replay_buffer
 from rltorch.approximators.heads import LinearHead
 from rltorch.compat import foreach_lerp_
 from rltorch.errors import ConfigError
+from rltorch.objectives.functional import held_fixed
 
 LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 
@@ -153,6 +156,7 @@ class SoftActorCriticLoss(nn.Module):
             self.log_alpha = nn.Parameter(log_alpha)
         self.register_buffer("target_entropy", torch.tensor(float(target_entropy)))
         self._polyak_pairs = None
+        self.lookahead = None  # a ModelActionValue under algo.actor_gradient=model
 
     @property
     def alpha(self) -> torch.Tensor:
@@ -196,18 +200,24 @@ class SoftActorCriticLoss(nn.Module):
         sample: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """L_actor and log pi(u~|x) [B, 1] (detached); ``sample``: (u~, log pi) drawn before, else now.
-        No gradient of the critics' parameters is computed (the actor step needs dQ/du only)."""
+        No gradient of the critics' parameters is computed (the actor step needs dQ/du only). With a
+        ``lookahead`` (``algo.actor_gradient=model``) min_k Q_k(x, u~) is replaced by the model's
+        Q_f(x, u~) = r_f + gamma V_soft(f(x, u~)) (:meth:`soft_value`; the actor inside it held fixed)."""
         z = data.get(self.observation_key)
         u, log_prob = self.actor.rsample(z) if sample is None else sample
-        trainable = [p for p in self.critics.parameters() if p.requires_grad]
-        for parameter in trainable:
-            parameter.requires_grad_(False)
-        try:
-            q = self._min_q(self.critics, z, u)
-        finally:
-            for parameter in trainable:
-                parameter.requires_grad_(True)
+        if self.lookahead is None:
+            with held_fixed(self.critics):
+                q = self._min_q(self.critics, z, u)
+        else:
+            with held_fixed(self.critics, self.actor, *self.lookahead.modules()):
+                q = self.lookahead(data.get(self.lookahead.observation_key), u)
         return (alpha * log_prob - q).mean(), log_prob.detach()
+
+    def soft_value(self, z: torch.Tensor) -> torch.Tensor:
+        """V(z) = min_k Q_k(z, u') - alpha log pi(u'|z), u' ~ pi(.|z) reparameterised [.., 1]: the soft
+        state value of SAC's target, on the current critics (the model lookahead's V)."""
+        u, log_prob = self.actor.rsample(z)
+        return self._min_q(self.critics, z, u) - self.alpha * log_prob
 
     def loss_alpha(self, log_prob: torch.Tensor) -> torch.Tensor:
         """-mean log alpha [log pi + target_entropy] (``log_prob`` detached)."""
@@ -308,6 +318,9 @@ class SAC(Algorithm):
         )
         loss.update_targets(self.tau)
         return stats
+
+    def model_gradient_value(self):
+        return self.loss.soft_value
 
     def optimizers(self) -> dict:
         return {"actor": self.actor_optimizer, "critic": self.critic_optimizer}

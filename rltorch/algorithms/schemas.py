@@ -5,8 +5,8 @@ One entry per algorithm: ``@algorithm(name, "module:Class")`` on its schema. The
 extended by ``rltorch/conf/algo/<name>.yaml``), the saved-config loader and ``algorithm_class`` all read it,
 and the class module is imported only when a run builds it. Every key declares its range or
 choices (and whether it shapes the saved state) on its own field (:func:`rltorch.settings.setting`);
-the keys algorithms share are declared once, in :class:`AlgorithmConfig`, :class:`LearnerConfig`
-and :class:`ReplayConfig`.
+the keys algorithms share are declared once, in :class:`AlgorithmConfig`, :class:`LearnerConfig`,
+:class:`ReplayConfig` and :class:`ActorReplayConfig`.
 
 Adding an algorithm: its module (a :class:`~rltorch.algorithms.base.Algorithm`), its schema here,
 and ``rltorch/conf/algo/<name>.yaml``.
@@ -143,6 +143,15 @@ class ReplayConfig(LearnerConfig):
         0.005, UNIT_OPEN_LOW
     )  # Polyak factor: theta_target <- (1 - tau) theta_target + tau theta
     her: HERConfig = field(default_factory=HERConfig)
+
+
+@dataclass
+class ActorReplayConfig(ReplayConfig):
+    """Keys of the replay learners with an actor moved along dQ/du (actor_critic_replay, sac)."""
+
+    actor_gradient: str = setting(
+        "critic", choices=choices.ACTOR_GRADIENTS
+    )  # dQ/du of the actor step: critic (Q(x, u)) | model (SVG(1): r + gamma V(f(x, u)) through model=)
 
 
 # --- the algorithms -------------------------------------------------------------------------------
@@ -287,7 +296,7 @@ class NaturalActorCriticConfig(LearnerConfig):
 
 @algorithm("actor_critic_replay", "rltorch.algorithms.actor_critic_replay:ReplayActorCritic")
 @dataclass
-class ReplayActorCriticConfig(ReplayConfig):
+class ReplayActorCriticConfig(ActorReplayConfig):
     """The replay (off-policy) form: a Q-critic Q(x, u), the actor moved along dQ/du (DDPG / TD3).
 
     DDPG or TD3 losses (``DeterministicActorCriticLoss``) on minibatches from a uniform replay buffer, target
@@ -331,7 +340,7 @@ class ReplayActorCriticConfig(ReplayConfig):
 
 @algorithm("sac", "rltorch.algorithms.sac:SAC")
 @dataclass
-class SACConfig(ReplayConfig):
+class SACConfig(ActorReplayConfig):
     """Soft actor-critic (Haarnoja et al. 2018): a tanh-squashed Gaussian actor, twin Q-critics with
     Polyak targets and the entropy temperature alpha tuned toward a target entropy.
 

@@ -12,6 +12,9 @@ gradient, Silver et al. 2014):
 
     L_actor = -mean Q_1(x, h(x)) + action_l2 mean ((h(x) - mid) / half)^2
 
+or, with a model of the system (``algo.actor_gradient=model``), Q_1 replaced by the model's one-step
+lookahead Q_f(x, u) = r_f(x, u) + gamma Q_1(x'_f, h(x'_f)) (SVG(1), :mod:`rltorch.objectives.model_gradient`).
+
 TorchRL's ``DDPGLoss`` / ``TD3Loss`` compute the same quantities (``tests/test_actor_critic.py``
 checks the equality with ``DDPGLoss``) through functional parameter swaps on every network call,
 but have neither the target clip nor the action penalty; calling the networks directly also saves
@@ -28,6 +31,8 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 from torchrl.objectives import LossModule
+
+from rltorch.objectives.functional import held_fixed
 
 
 class DeterministicActorCriticLoss(LossModule):
@@ -69,6 +74,7 @@ class DeterministicActorCriticLoss(LossModule):
         self.register_buffer("action_mid", (high + low) / 2)
         self.register_buffer("action_half", (high - low) / 2)
         self._polyak_pairs = None
+        self.lookahead = None  # a ModelActionValue under algo.actor_gradient=model
         key = observation_key
         self.in_keys = [key, "action", ("next", key), ("next", "reward"), ("next", "terminated")]
         self.out_keys = ["loss_critic", "loss_actor"]
@@ -108,20 +114,24 @@ class DeterministicActorCriticLoss(LossModule):
         td_error = (predictions[0].detach() - y).square()
         return loss, {"td_error": td_error, "pred_value": predictions[0].detach(), "target_value": y}
 
+    def state_value(self, z: torch.Tensor) -> torch.Tensor:
+        """V(z) = Q_1(z, h(z)) [.., 1]: the critic read as a state value (the model lookahead's V)."""
+        return self.critics[0](z, self.actor(z))
+
     def loss_actor(self, data: TensorDictBase) -> torch.Tensor:
         """The critic's parameters are held fixed (no gradient for them is computed: the actor step
-        needs dQ/du only, and the critic's own step zeroes its gradients anyway)."""
+        needs dQ/du only, and the critic's own step zeroes its gradients anyway). With a
+        ``lookahead`` (:class:`~rltorch.objectives.model_gradient.ModelActionValue`, set by
+        ``algo.actor_gradient=model``) Q_f(x, u) = r_f + gamma V(f(x, u)) replaces Q_1(x, u)."""
         z = data.get(self.observation_key)
         u = self.actor(z)
-        critic = self.critics[0]
-        trainable = [p for p in critic.parameters() if p.requires_grad]
-        for parameter in trainable:
-            parameter.requires_grad_(False)
-        try:
-            loss = -critic(z, u).mean()
-        finally:
-            for parameter in trainable:
-                parameter.requires_grad_(True)
+        if self.lookahead is None:
+            with held_fixed(self.critics):
+                q = self.critics[0](z, u)
+        else:
+            with held_fixed(self.critics, self.actor, *self.lookahead.modules()):
+                q = self.lookahead(data.get(self.lookahead.observation_key), u)
+        loss = -q.mean()
         if self.action_l2 > 0:
             loss = loss + self.action_l2 * ((u - self.action_mid) / self.action_half).square().mean()
         return loss

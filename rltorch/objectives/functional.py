@@ -12,7 +12,10 @@ The target y is held fixed (detached). Tabular Q-learning is either rule with on
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import torch
+from torch import nn
 
 from rltorch.choices import TARGETS
 from rltorch.errors import check_choice
@@ -59,3 +62,18 @@ def td_target(
 ) -> torch.Tensor:
     """y = r + gamma (1 - terminated) value(x'): terminal states accumulate nothing (deck 000 slide 12)."""
     return reward + gamma * (~terminated.bool()).to(reward.dtype) * next_value
+
+
+@contextmanager
+def held_fixed(*modules: nn.Module):
+    """The trainable parameters of ``modules`` set to ``requires_grad=False`` inside the block: gradients
+    still flow through these modules to their inputs, none is computed for their parameters (an actor
+    step needs dQ/du, not dQ/dtheta; graphs built before the block keep their own edges)."""
+    parameters = [p for module in modules for p in module.parameters() if p.requires_grad]
+    for parameter in parameters:
+        parameter.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for parameter in parameters:
+            parameter.requires_grad_(True)
