@@ -26,7 +26,7 @@ AVERAGING_OUTPUTS = ("softmax", "normalized_relu")
 INITS = ("zeros", "uniform", "normal")
 SQUASHES = ("clip", "tanh")
 COLLECTOR_BACKENDS = ("local", "async", "ray")
-MODELS = ("mlp_ensemble", "exact")  # model=: a learned ensemble or the env's own dynamics (Dyna)
+MODELS = ("mlp_ensemble", "local_linear", "exact")  # model=: learned (ensemble, local linear) or exact
 ACTOR_GRADIENTS = ("critic", "model")  # algo.actor_gradient: dQ/du from the critic or the model (SVG(1))
 TRACKERS = ("none", "csv", "mlflow", "wandb")  # logger.tracker: an experiment tracker beside TensorBoard
 WANDB_MODES = ("offline", "online")

@@ -8,10 +8,12 @@ import copy
 
 import pytest
 import torch
+from tensordict import TensorDict
 
+from rltorch.approximators.features import OnInput, RBFGrid
 from rltorch.envs import TorchPendulumEnv
 from rltorch.errors import ConfigError
-from rltorch.models.dynamics import EnsembleDynamics, ExactModel, one_step_error
+from rltorch.models.dynamics import EnsembleDynamics, ExactModel, LocalLinearDynamics, one_step_error
 from rltorch.training import compose_config, train
 from rltorch.training.parts import build_parts
 
@@ -60,6 +62,80 @@ def test_the_ensemble_recovers_the_torch_pendulums_dynamics_from_random_transiti
     space = TorchPendulumEnv.state_space()
     exact = ExactModel(TorchPendulumEnv(batch_size=1).dynamics, space.from_observation, space.to_observation)
     assert one_step_error(exact, *test_data)["observation_rmse"] < 1e-5
+
+
+def lqr_transitions(env, count: int, seed: int):
+    """States uniform over the declared box |x| <= 4, actions over |u| <= 10: (x, u, x', r) of the LQR."""
+    generator = torch.Generator().manual_seed(seed)
+    state = (torch.rand(count, 1, generator=generator) * 2 - 1) * 4
+    action = (torch.rand(count, 1, generator=generator) * 2 - 1) * 10
+    return (state, action, *env.dynamics(state, action))
+
+
+def as_rows(observation, action, next_observation, reward) -> TensorDict:
+    return TensorDict(
+        {
+            "observation": observation,
+            "action": action,
+            "next": {"observation": next_observation, "reward": reward},
+        },
+        batch_size=[observation.shape[0]],
+    )
+
+
+def test_local_linear_models_recover_the_lqrs_a_and_b():
+    """model=local_linear on env=lqr (a = 0.9, b = 0.5, q = 1, r = 0.1), fed 2,000 random transitions
+    through Dyna's observe in 20 batches: on 500 others its linearisation dx'/dx is a to 1e-3 and
+    dx'/du is b to 1e-5 at every point, every local B_i is b to 1e-5, and the one-step RMSE of x' and
+    of r (local quadratic rewards hold -(q x^2 + r u^2) exactly) is under 1e-3. The held-out error is
+    logged from the second batch on, and no rows are imagined before the first fit."""
+    cfg = compose_config(
+        [
+            "experiment=pendulum_actor_critic_replay",
+            "env=lqr",
+            "+env.kwargs.a=0.9",
+            "+env.kwargs.b=0.5",
+            "+env.kwargs.r=0.1",
+            "model=local_linear",
+            "model.refit_every=1",
+            "logger=quiet",
+        ]
+    )
+    parts = build_parts(cfg, env_seed=0)
+    dyna, env = parts.algorithm.dyna, parts.env.base_env
+    model = dyna.model
+    assert isinstance(model, LocalLinearDynamics) and dyna.scalars() == {}
+    assert dyna.mix(as_rows(*lqr_transitions(env, 8, 0))).shape == (8,) and not dyna.ready
+    assert dyna.scalars() == {"model/imagined_share": 0.0}
+    train_rows = lqr_transitions(env, 2000, 1)
+    for start in range(0, 2000, 100):
+        dyna.observe(as_rows(*(array[start : start + 100] for array in train_rows)))
+    assert int(model.count) == 2000 and 0 < dyna.errors["observation_rmse"] < 1e-3
+    state, action, next_state, reward = lqr_transitions(env, 500, 2)
+    state.requires_grad_(True)
+    action.requires_grad_(True)
+    predicted, predicted_reward = model(state, action)
+    d_state, d_action = torch.autograd.grad(predicted.sum(), [state, action])
+    assert (d_state - 0.9).abs().max() < 1e-3 and (d_action - 0.5).abs().max() < 1e-5
+    local = model.weight_dynamics.reshape(model.features.num_features, 3)  # rows (c_i, A_i - 1, B_i)
+    assert (local[:, 2] - 0.5).abs().max() < 1e-5
+    errors = one_step_error(model, state.detach(), action.detach(), next_state, reward)
+    assert errors["observation_rmse"] < 1e-3 and errors["reward_rmse"] < 1e-3, errors
+    mixed = dyna.mix(as_rows(state.detach()[:64], action.detach()[:64], next_state[:64], reward[:64]))
+    assert mixed.shape == (64,) and dyna.scalars()["model/imagined_share"] == 0.5
+
+
+def test_local_linear_models_predict_the_torch_pendulum_to_a_stated_error():
+    """7 x 7 RBFs over (theta, thetadot), ridge 1e-3, fitted on 4,000 random transitions: on 2,000
+    others the one-step RMSE of z' = (cos, sin, thetadot)' is under 0.025 (measured 0.019; predicting
+    z' = z: 0.34; the ensemble of the test above: under 0.06) and of r under 0.15 (measured 0.12)."""
+    space = TorchPendulumEnv.state_space()
+    grid = RBFGrid(space.low, space.high, 7, periodic=space.periodic, normalized=True)
+    model = LocalLinearDynamics(OnInput(grid, space.from_observation, 3), 3, 1, ridge=1e-3, refit_every=4000)
+    train_data, test_data = pendulum_transitions(4000, 1), pendulum_transitions(2000, 2)
+    model.add(*train_data)
+    errors = one_step_error(model, *test_data)
+    assert errors["observation_rmse"] < 0.025 and errors["reward_rmse"] < 0.15, errors
 
 
 def test_an_ensemble_member_sample_is_one_members_prediction():
@@ -134,6 +210,7 @@ def test_a_run_with_a_learned_model_logs_its_error_and_resumes_exactly(tmp_path,
     rmse = [e.value for e in events.Scalars("model/observation_rmse")]
     assert rmse and all(0 < value < 10 for value in rmse)
     assert "losses/loss_model" in events.Tags()["scalars"]
+    assert [e.value for e in events.Scalars("model/imagined_share")][-1] == 0.5
 
     save, calls = ckpt.save_checkpoint, []
 
@@ -180,8 +257,16 @@ def test_a_run_with_a_learned_model_logs_its_error_and_resumes_exactly(tmp_path,
             r"model.hidden must be >= 1, got 0",
         ),
         (
+            ["experiment=pendulum_actor_critic_replay", "env=cartpole", "model=local_linear"],
+            r"env 'cartpole' terminates",
+        ),
+        (
+            ["experiment=pendulum_actor_critic_replay", "model=local_linear", "model.ridge=0"],
+            r"model.ridge must be > 0, got 0",
+        ),
+        (
             ["experiment=pendulum_actor_critic_replay", "model=mlp_ensemble", "model.name=gp"],
-            r"model.name='gp' is not one of \['mlp_ensemble', 'exact'\]",
+            r"model.name='gp' is not one of \['mlp_ensemble', 'local_linear', 'exact'\]",
         ),
     ],
 )

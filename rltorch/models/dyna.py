@@ -4,14 +4,17 @@ system to generate new data"; Sutton 1990, Dyna; Janner et al. 2019, short model
 
 Per learner update, on a replayed minibatch of B real transitions:
 
-1. one model step on the real minibatch (every ``model.train_every`` updates; a learned model);
+1. one model step on the real minibatch (every ``model.train_every`` updates; an ensemble);
 2. n = round(``model.dyna_ratio`` B) rows are replaced by imagined transitions: rollouts of
    ``model.horizon`` steps from the first ceil(n / horizon) replayed observations, actions from
    the acting policy (exploration included), (z', r) from the model (a random ensemble member per
    row), never terminating: the plants Dyna is offered for do not terminate.
 
 Before a collected batch enters the buffer, the model predicts it: ``model/observation_rmse`` and
-``model/reward_rmse`` are one-step errors on transitions it has never trained on.
+``model/reward_rmse`` are one-step errors on transitions it has never trained on (a least-squares
+model, ``model=local_linear``, then adds them to its fit: it learns from each real transition once,
+not from replayed minibatches). ``model/imagined_share`` is the share of imagined rows among those
+the learner updated on since the last log (0 until the model is first fitted).
 """
 
 from __future__ import annotations
@@ -22,8 +25,9 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
+from rltorch.approximators.features import OnInput, RBFGrid
 from rltorch.errors import ConfigError
-from rltorch.models.dynamics import EnsembleDynamics, ExactModel, one_step_error
+from rltorch.models.dynamics import EnsembleDynamics, ExactModel, LocalLinearDynamics, one_step_error
 
 
 def build_dyna(cfg_model, info, algorithm, name: str) -> Dyna | None:
@@ -53,6 +57,28 @@ def build_dyna(cfg_model, info, algorithm, name: str) -> Dyna | None:
                 "(use model=mlp_ensemble)"
             )
         model = ExactModel(info.model, info.state.from_observation, info.state.to_observation)
+    elif cfg_model.name == "local_linear":
+        if info.state is None:
+            raise ConfigError(
+                f"model=local_linear needs an env that declares its state box (the RBF grid's); {info.name!r} "
+                "does not (use model=mlp_ensemble)"
+            )
+        state = info.state
+        grid = RBFGrid(
+            state.low,
+            state.high,
+            int(cfg_model.num_centers),
+            width=cfg_model.width,
+            periodic=state.periodic,
+            normalized=True,
+        )
+        model = LocalLinearDynamics(
+            OnInput(grid, state.from_observation, info.observation_dim),
+            info.observation_dim,
+            info.action_dim,
+            ridge=float(cfg_model.ridge),
+            refit_every=int(cfg_model.refit_every),
+        )
     else:
         model = EnsembleDynamics(
             info.observation_dim,
@@ -92,11 +118,14 @@ class Dyna(nn.Module):
         self.policy = [policy]  # not a submodule: the learner owns (and checkpoints) it
         self.ratio, self.horizon, self.train_every = float(ratio), int(horizon), int(train_every)
         self.observation_key, self.reward_scale = observation_key, float(reward_scale)
-        self.learned = isinstance(model, EnsembleDynamics)
-        self.optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True) if self.learned else None
+        self.learned = not isinstance(model, ExactModel)
+        self.least_squares = isinstance(model, LocalLinearDynamics)
+        gradient = isinstance(model, EnsembleDynamics)
+        self.optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True) if gradient else None
         self.register_buffer("steps", torch.zeros((), dtype=torch.int64))
         self.errors: dict[str, float] = {}
         self.last_loss = float("nan")
+        self.rows = [0, 0]  # (imagined, all) rows of the minibatches since the last scalars()
 
     def _arrays(self, data: TensorDictBase):
         key = self.observation_key
@@ -108,12 +137,25 @@ class Dyna(nn.Module):
         )
 
     def observe(self, data: TensorDictBase) -> None:
-        """One-step errors on freshly collected transitions (before the model trains on them)."""
-        if not self.learned or int(self.steps) > 0:
-            self.errors = one_step_error(self.model, *self._arrays(data))
+        """One-step errors on freshly collected transitions (before the model learns from them); a
+        least-squares model then adds them to its sums (each real transition once)."""
+        arrays = self._arrays(data)
+        if self.least_squares:
+            if self.model.fitted:
+                self.errors = one_step_error(self.model, *arrays)
+            self.model.add(*arrays)
+        elif not self.learned or int(self.steps) > 0:
+            self.errors = one_step_error(self.model, *arrays)
+
+    @property
+    def ready(self) -> bool:
+        """Whether the model has been fitted once (imagined rows come only from then on)."""
+        if self.least_squares:
+            return self.model.fitted
+        return not self.learned or int(self.steps) >= self.train_every
 
     def train_model(self, data: TensorDictBase) -> None:
-        if not self.learned:
+        if self.optimizer is None:
             return
         self.steps += 1
         if int(self.steps) % self.train_every:
@@ -155,12 +197,21 @@ class Dyna(nn.Module):
         """The model's step on ``data``, then its first round(ratio B) rows replaced by imagined ones."""
         self.train_model(data)
         count = round(self.ratio * data.shape[0])
-        if count == 0 or (self.learned and int(self.steps) < self.train_every):
+        if not self.ready:
+            count = 0
+        self.rows[0] += count
+        self.rows[1] += data.shape[0]
+        if count == 0:
             return data
         return torch.cat([self.imagine(data, count), data[count:]])
 
     def scalars(self) -> dict[str, float]:
+        """``model/observation_rmse``, ``model/reward_rmse`` (held out), ``model/imagined_share`` (of the
+        rows the learner updated on since the last call) and ``losses/loss_model``."""
         values = {f"model/{key}": value for key, value in self.errors.items()}
+        if self.rows[1]:
+            values["model/imagined_share"] = self.rows[0] / self.rows[1]
+            self.rows = [0, 0]
         if self.learned and math.isfinite(self.last_loss):
             values["losses/loss_model"] = self.last_loss
         return values

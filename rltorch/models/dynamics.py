@@ -14,6 +14,9 @@ in the space the replay buffer stores, so that imagined transitions can stand in
   mean squared error on the run's own transitions, each member on its own bootstrap resample of
   every minibatch (Chua et al. 2018); a prediction is the mean over members, or one random
   member per row (``sample=True``, the members' spread standing in for the model's uncertainty).
+- :class:`LocalLinearDynamics`: local linear models z' - z = A_i z + B_i u + c_i (local quadratic
+  rewards) blended by normalised RBFs over the physical state, fitted by ridge least squares over
+  every transition of the run.
 - :class:`ExactModel`: the env's own ``dynamics`` (its ``state`` key) read through the env's state
   maps observation -> state -> observation: what a perfect learned model would predict (tests, and
   the planners' reference).
@@ -103,6 +106,100 @@ class EnsembleDynamics(nn.Module):
         else:
             out = out.mean(0)
         return observation + out[..., :-1], out[..., -1:]
+
+
+class LocalLinearDynamics(nn.Module):
+    """Local linear models of the dynamics, blended by normalised RBFs over the physical state:
+
+        z' - z = sum_i w_i(x) (A_i z + B_i u + c_i) = W_f^T [w(x) (x) (1, z, u)],
+        r      = sum_i w_i(x) q_i(z, u)            = W_r^T [w(x) (x) (1, y, y (x) y)],  y = (z, u),
+
+    x = from_observation(z), w(x) the normalised Gaussian RBFs on a grid over the env's state box
+    (:class:`~rltorch.approximators.features.RBFGrid`, deck 000 slide 38; a Takagi-Sugeno fuzzy model,
+    Takagi & Sugeno 1985). The reward's local models q_i are quadratic (the upper triangle of y y^T):
+    a reward linear in u has no maximum over u, and the model-based actor gradient follows dr/du. Both
+    are linear in their features phi and fitted by ridge least squares over every transition seen,
+
+        W = (Phi^T Phi + ridge I)^-1 Phi^T Y,
+
+    from running sums Phi^T Phi and Phi^T Y in float64 (:meth:`add`, each real transition once),
+    re-solved once ``refit_every`` transitions were added since the last solve (a Cholesky solve of
+    N (1 + m + m (m + 1) / 2) unknowns, 735 for 7 x 7 centres on the pendulum: about 10 ms on one thread). A linear plant (the LQR) is inside the model class: A_i = A,
+    B_i = B for every i (``tests/test_dyna.py``).
+    """
+
+    def __init__(
+        self,
+        features: nn.Module,
+        observation_dim: int,
+        action_dim: int,
+        *,
+        ridge: float = 1e-3,
+        refit_every: int = 1,
+    ):
+        super().__init__()
+        self.features = features
+        self.observation_dim, self.action_dim = int(observation_dim), int(action_dim)
+        self.ridge, self.refit_every = float(ridge), int(refit_every)
+        inputs = self.observation_dim + self.action_dim
+        self.register_buffer("pairs", torch.triu_indices(inputs, inputs), persistent=False)
+        size = int(features.num_features)
+        dynamics_dim = size * (1 + inputs)
+        reward_dim = size * (1 + inputs + self.pairs.shape[1])
+        double = torch.float64
+        self.register_buffer("gram_dynamics", torch.zeros(dynamics_dim, dynamics_dim, dtype=double))
+        self.register_buffer("cross_dynamics", torch.zeros(dynamics_dim, self.observation_dim, dtype=double))
+        self.register_buffer("gram_reward", torch.zeros(reward_dim, reward_dim, dtype=double))
+        self.register_buffer("cross_reward", torch.zeros(reward_dim, 1, dtype=double))
+        self.register_buffer("weight_dynamics", torch.zeros(dynamics_dim, self.observation_dim))
+        self.register_buffer("weight_reward", torch.zeros(reward_dim, 1))
+        self.register_buffer("count", torch.zeros((), dtype=torch.int64))
+        self.register_buffer("solved", torch.zeros((), dtype=torch.int64))  # count at the last solve
+
+    @property
+    def fitted(self) -> bool:
+        return int(self.solved) > 0
+
+    def regressors(self, observation: torch.Tensor, action: torch.Tensor):
+        """phi_f = w (x) (1, y) [B, N (1 + m)] and phi_r = w (x) (1, y, y (x) y) [B, N (1 + m + m (m + 1) / 2)]."""
+        w = self.features(observation)
+        y = torch.cat([observation, action.to(observation.dtype)], -1).to(w.dtype)
+        affine = torch.cat([torch.ones_like(y[..., :1]), y], -1)
+        quadratic = torch.cat([affine, y[..., self.pairs[0]] * y[..., self.pairs[1]]], -1)
+        return (
+            (w.unsqueeze(-1) * affine.unsqueeze(-2)).flatten(-2),
+            (w.unsqueeze(-1) * quadratic.unsqueeze(-2)).flatten(-2),
+        )
+
+    @torch.no_grad()
+    def add(self, observation, action, next_observation, reward) -> None:
+        """Adds a batch of real transitions to the sums; re-solves once ``refit_every`` were added since
+        the last solve (and at the first batch)."""
+        phi_f, phi_r = (phi.double() for phi in self.regressors(observation, action))
+        self.gram_dynamics += phi_f.T @ phi_f
+        self.cross_dynamics += phi_f.T @ (next_observation - observation).double()
+        self.gram_reward += phi_r.T @ phi_r
+        self.cross_reward += phi_r.T @ reward.double()
+        self.count += observation.shape[0]
+        if not self.fitted or int(self.count - self.solved) >= self.refit_every:
+            self.solve()
+
+    @torch.no_grad()
+    def solve(self) -> None:
+        """W = (Phi^T Phi + ridge I)^-1 Phi^T Y for the dynamics and the reward (Cholesky, float64)."""
+        for gram, cross, weight in (
+            (self.gram_dynamics, self.cross_dynamics, self.weight_dynamics),
+            (self.gram_reward, self.cross_reward, self.weight_reward),
+        ):
+            regularised = gram + self.ridge * torch.eye(gram.shape[0], dtype=gram.dtype, device=gram.device)
+            weight.copy_(torch.cholesky_solve(cross, torch.linalg.cholesky(regularised)))
+        self.solved.copy_(self.count)
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor, *, sample: bool = False):
+        """(z' [B, d], r [B, 1]); ``sample`` is accepted and ignored (one model, no members)."""
+        phi_f, phi_r = self.regressors(observation, action)
+        next_observation = observation + (phi_f @ self.weight_dynamics).to(observation.dtype)
+        return next_observation, (phi_r @ self.weight_reward).to(observation.dtype)
 
 
 class ExactModel(nn.Module):

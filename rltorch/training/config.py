@@ -175,8 +175,9 @@ class OneHotConfig(ApproximatorConfig):
 @dataclass
 class ModelConfig:
     """A model of the system, deck 000 slide 57 (:mod:`rltorch.models.dyna`): ``mlp_ensemble``, K
-    MLPs learned from the run's transitions, or ``exact``, the env's own dynamics; a share of every
-    replayed minibatch is imagined from it (Dyna)."""
+    MLPs learned from the run's transitions, ``local_linear`` (:class:`LocalLinearModelConfig`), or
+    ``exact``, the env's own dynamics; a share of every replayed minibatch is imagined from it (Dyna),
+    and ``algo.actor_gradient=model`` moves the actor through it (SVG(1))."""
 
     name: str = setting("mlp_ensemble", choices=choices.MODELS)  # mlp_ensemble | exact
     ensemble: int = setting(5, AT_LEAST_1)  # members of the learned ensemble
@@ -185,6 +186,19 @@ class ModelConfig:
     train_every: int = setting(1, AT_LEAST_1)  # learner updates per model step (each on the real minibatch)
     dyna_ratio: float = setting(0.5, UNIT)  # share of each minibatch replaced by imagined transitions
     horizon: int = setting(1, AT_LEAST_1)  # steps of each imagined rollout from a replayed observation
+
+
+@dataclass
+class LocalLinearModelConfig(ModelConfig):
+    """``local_linear``: local linear models z' - z = A_i z + B_i u + c_i (local quadratic rewards) blended
+    by normalised RBFs over the env's state box, fitted by ridge least squares over every transition of
+    the run (:class:`rltorch.models.dynamics.LocalLinearDynamics`); the ensemble's keys are unused."""
+
+    name: str = "local_linear"
+    num_centers: int = setting(7, AT_LEAST_1)  # RBF centres per state dimension (7 x 7 = 49 local models)
+    width: float | None = setting(None, POSITIVE)  # RBF width in state units; null = the grid spacing
+    ridge: float = setting(1e-3, POSITIVE)  # lambda of (Phi^T Phi + lambda I)^-1 Phi^T Y
+    refit_every: int = setting(256, AT_LEAST_1)  # transitions added between least-squares solves
 
 
 @dataclass
@@ -302,7 +316,7 @@ class Config:
     algo: Any = MISSING  # one of the registered algorithms' schemas (rltorch.algorithms.schemas), chosen by the algo group
     approximator: Any = MISSING  # the value function (Q, or the critic V / Q): one of APPROXIMATOR_SCHEMAS
     actor: Any = None  # the policy h(x) of the actor-critics: one of APPROXIMATOR_SCHEMAS (group actor)
-    model: Any = None  # a model of the system for Dyna (group model: mlp_ensemble | exact); null: none
+    model: Any = None  # a model of the system (group model: mlp_ensemble | local_linear | exact); null: none
     logger: LoggerConfig = MISSING
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -339,6 +353,7 @@ def register_configs() -> None:
         store.store(group="schema/algo", name=name, node=entry.schema)
     store.store(group="schema/logger", name="logger", node=LoggerConfig)
     store.store(group="schema/model", name="model", node=ModelConfig)
+    store.store(group="schema/model", name="local_linear", node=LocalLinearModelConfig)
     for name, schema in APPROXIMATOR_SCHEMAS.items():
         store.store(group="schema/approximator", name=name, node=schema)
 
@@ -384,6 +399,7 @@ def schema_tree() -> list[type]:
         EnvConfig,
         LoggerConfig,
         ModelConfig,
+        LocalLinearModelConfig,
         *algorithm_schemas().values(),
         *APPROXIMATOR_SCHEMAS.values(),
     ]
