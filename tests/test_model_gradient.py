@@ -109,25 +109,35 @@ def test_the_model_gradient_is_the_value_gradient_through_the_exact_model(learne
     assert all(p.grad is None for p in loss.critic_parameters())
 
 
-def test_the_critic_gradient_stays_the_default_and_the_model_one_needs_a_model(tmp_path):
-    """Without the option the actor reads the critic (no lookahead, even with a model); asked for
-    without a model it is one ConfigError, and a bad choice another, before any run directory."""
-    base = ["experiment=pendulum_actor_critic_replay", "env=pendulum", "logger=quiet"]
-    plain = build_parts(compose_config([*base, "model=exact"]), env_seed=0).algorithm
+BASE = ["experiment=pendulum_actor_critic_replay", "env=pendulum", "logger=quiet"]
+
+
+def test_the_critic_gradient_stays_the_default():
+    """Without the option the actor reads the critic: no lookahead, even with a model."""
+    plain = build_parts(compose_config([*BASE, "model=exact"]), env_seed=0).algorithm
     assert plain.actor_gradient == "critic" and plain.loss.lookahead is None
-    with pytest.raises(
-        ConfigError, match=r"algo.actor_gradient=model \(algo=actor_critic_replay\) needs a model"
-    ):
-        train(compose_config([*base, "algo.actor_gradient=model"]), tmp_path / "run")
-    with pytest.raises(
-        ConfigError, match=r"algo.actor_gradient='banana' is not one of \['critic', 'model'\]"
-    ):
-        train(compose_config([*base, "algo.actor_gradient=banana"]), tmp_path / "run")
-    with pytest.raises(ConfigError, match=r"env 'cartpole' terminates"):
-        train(
-            compose_config([*base, "env=cartpole", "model=exact", "algo.actor_gradient=model"]),
-            tmp_path / "run",
-        )
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (
+            ["algo.actor_gradient=model"],
+            r"algo.actor_gradient=model \(algo=actor_critic_replay\) needs a model",
+        ),
+        (["algo.actor_gradient=banana"], r"algo.actor_gradient='banana' is not one of \['critic', 'model'\]"),
+        (["env=cartpole", "model=exact", "algo.actor_gradient=model"], r"env 'cartpole' terminates"),
+        (
+            ["env=maze", "model=local_linear", "algo.actor_gradient=model"],
+            r"needs a continuous \(bounded\) action space; env 'maze'",
+        ),
+    ],
+)
+def test_the_model_gradient_where_it_cannot_work_is_one_clear_error(tmp_path, overrides, message):
+    """Without a model, on a terminating or a discrete-action env, or a bad choice: one ConfigError
+    before any run directory."""
+    with pytest.raises(ConfigError, match=message):
+        train(compose_config([*BASE, *overrides]), tmp_path / "run")
     assert not (tmp_path / "run").exists()
 
 
