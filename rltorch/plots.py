@@ -7,6 +7,7 @@ surfaces of deck 000 slide 55: V(x) = max_u Q(x, u) and h(x) = argmax_u Q(x, u) 
 
 from __future__ import annotations
 
+import io
 from collections.abc import Sequence
 
 import matplotlib.pyplot as plt
@@ -128,3 +129,25 @@ def pendulum_frames(theta, size: int = 64, upright_zero: bool = True) -> np.ndar
     frames[dist_bob < 0.12] = (80, 30, 30)
     frames[:, np.hypot(xx, yy) < 0.05] = (40, 40, 40)
     return frames.transpose(0, 3, 1, 2)
+
+
+def gif_bytes(frames: np.ndarray, fps: int) -> bytes:
+    """An animated GIF of ``frames`` [T, 3, H, W] uint8, looping, ``fps`` frames per second.
+
+    One 256-colour palette for the whole clip (median cut over a mosaic of up to 16 of its frames,
+    each frame mapped to it without dithering): what TensorBoard's ``add_video`` writes, without
+    moviepy's per-frame quantization (a 200-frame episode: about 0.1 s instead of 1-2 s).
+    """
+    from PIL import Image
+
+    frames = np.ascontiguousarray(np.asarray(frames, dtype=np.uint8).transpose(0, 2, 3, 1))
+    sample = frames[:: max(1, len(frames) // 16)]
+    palette = Image.fromarray(np.concatenate(list(sample), axis=0)).quantize(
+        colors=256, method=Image.Quantize.MEDIANCUT
+    )
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+    buffer = io.BytesIO()
+    images[0].save(
+        buffer, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0
+    )
+    return buffer.getvalue()

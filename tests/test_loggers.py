@@ -272,3 +272,30 @@ def test_optuna_sweeper_runs_trials_and_reports_the_best_judged_return(tmp_path)
         0.01 <= yaml.safe_load((Path(t["run_dir"]) / "config.yaml").read_text())["algo"]["critic_lr"] <= 0.5
         for t in trials
     )
+
+
+def test_the_evaluation_video_is_a_gif_of_every_frame_at_its_rate(tmp_path):
+    """RunLogger.video writes TensorBoard's image summary of an animated GIF (what add_video writes):
+    read back, it has every frame at 1000 / fps ms, and a pendulum clip (four colours) decodes to
+    exactly the frames drawn."""
+    import io
+
+    import numpy as np
+    from PIL import Image, ImageSequence
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from rltorch.plots import pendulum_frames
+    from rltorch.training.logging import RunLogger
+
+    frames = pendulum_frames(np.linspace(0.0, 6.0, 120))
+    logger = RunLogger(tmp_path / "run", tensorboard=True, progress=False, total_steps=10)
+    logger.video("eval/video", frames, 7, fps=25)
+    logger.close()
+    events = EventAccumulator(str(tmp_path / "run" / "tensorboard"), size_guidance={"images": 0})
+    events.Reload()
+    (image,) = events.Images("eval/video")
+    assert (image.step, image.width, image.height) == (7, 64, 64)
+    gif = Image.open(io.BytesIO(image.encoded_image_string))
+    decoded = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(gif)]
+    assert len(decoded) == 120 and gif.info["duration"] == 40
+    assert np.array_equal(np.stack(decoded), frames.transpose(0, 2, 3, 1))

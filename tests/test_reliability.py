@@ -39,6 +39,7 @@ SCRIPT = ROOT / "scripts" / "train.py"
 RUN = [
     "experiment=smoke",
     "logger.progress=false",
+    "logger.video=false",
     "logger.histograms_every=0",
     "logger.surfaces_every=0",
     "logger.scalars_every=128",

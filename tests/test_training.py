@@ -498,7 +498,8 @@ def test_a_run_killed_at_any_moment_resumes_to_the_values_of_an_uninterrupted_on
     from rltorch.training import trainer
 
     cfg = compose_config(
-        ["experiment=smoke", "logger.progress=false", "eval.every=256", "logger.scalars_every=128"]
+        ["experiment=smoke", "logger.progress=false", "logger.video=false", "eval.every=256"]
+        + ["logger.scalars_every=128"]
         + [
             "checkpoint.every=256",
             "checkpoint.keep=10",

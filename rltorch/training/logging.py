@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from rltorch.errors import ConfigError
 from rltorch.training.rundir import disk_cause, write_failure
 
 log = logging.getLogger("rltorch.train")
@@ -165,17 +164,21 @@ class RunLogger:
             self.tracker.add("image", tag, image, step)
 
     def video(self, tag: str, frames: np.ndarray, step: int, fps: int = 20) -> None:
-        """frames [T, 3, H, W] uint8."""
+        """frames [T, 3, H, W] uint8: an animated GIF in TensorBoard's image summary, as ``add_video``
+        writes it (encoded by :func:`rltorch.plots.gif_bytes`)."""
         if self.tracker is not None:
             self.tracker.add("video", tag, frames, step, fps=fps)
         if self.writer is not None:
-            try:
-                with self.events():
-                    self.writer.add_video(tag, frames[None], step, fps=fps)
-            except ConfigError:
-                raise
-            except Exception as error:  # a missing / incompatible moviepy must not stop a run
-                log.warning("video %s not written: %s", tag, error)
+            from tensorboard.compat.proto.summary_pb2 import Summary
+
+            from rltorch.plots import gif_bytes
+
+            _, channels, height, width = frames.shape
+            image = Summary.Image(
+                height=height, width=width, colorspace=channels, encoded_image_string=gif_bytes(frames, fps)
+            )
+            with self.events():
+                self.writer.file_writer.add_summary(Summary(value=[Summary.Value(tag=tag, image=image)]), step)
 
     def text(self, tag: str, text: str, step: int = 0) -> None:
         if self.writer is not None:
