@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
@@ -77,3 +78,13 @@ def check_nonnegative(value, name: str) -> float:
     if not number >= 0.0:
         raise ConfigError(f"{name} must be >= 0, got {value!r}")
     return number
+
+
+def check_number(value, name: str, *, low: float | None = None, strict: bool = False) -> float:
+    """An env parameter read from a layout or config: a finite int or float (not a bool, not a
+    string), ``> low`` when ``strict`` else ``>= low``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+    if low is not None and (value <= low if strict else value < low):
+        raise ConfigError(f"{name} must be {'>' if strict else '>='} {low}, got {value!r}")
+    return float(value)

@@ -23,9 +23,8 @@ from torch import nn
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
-from rltorch.envs.space import _number
 from rltorch.envs.spec import VIDEO_SIZE, EnvCapabilities, StateSpace
-from rltorch.errors import ConfigError, check_finite_action
+from rltorch.errors import ConfigError, check_finite_action, check_number
 
 __all__ = ["MuscleArmEnv", "MuscleArmObservationToState", "mckibben_force"]
 
@@ -46,8 +45,8 @@ def _pair(value, key: str, *, low: float | None = None, strict: bool = False) ->
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
         raise ConfigError(f"{key} must be two numbers [shoulder, elbow], got {value!r}")
     return (
-        _number(value[0], f"{key}[0]", low=low, strict=strict),
-        _number(value[1], f"{key}[1]", low=low, strict=strict),
+        check_number(value[0], f"{key}[0]", low=low, strict=strict),
+        check_number(value[1], f"{key}[1]", low=low, strict=strict),
     )
 
 
@@ -158,7 +157,7 @@ class MuscleArmEnv(BatchedTorchEnv):
         device="cpu",
         seed: int | None = None,
     ):
-        self.dt = _number(dt, "dt", low=0.0, strict=True)
+        self.dt = check_number(dt, "dt", low=0.0, strict=True)
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise ConfigError(f"substeps must be an integer >= 1, got {substeps!r}")
         self.substeps = substeps
@@ -167,18 +166,18 @@ class MuscleArmEnv(BatchedTorchEnv):
                 f"dt / substeps must be <= 0.025 s (RK4 on the stiffest co-contraction diverges above: NaN "
                 f"at 0.05 s under random pressures), got dt={dt!r}, substeps={substeps!r}"
             )
-        self.max_pressure = _number(max_pressure, "max_pressure", low=0.0, strict=True)
-        self.tau = _number(pressure_time_constant, "pressure_time_constant", low=0.0, strict=True)
-        self.thread_length = _number(thread_length, "thread_length", low=0.0, strict=True)
-        self.turns = _number(turns, "turns", low=0.0, strict=True)
-        self.muscle_length = _number(muscle_length, "muscle_length", low=0.0, strict=True)
-        self.damping_speed = _number(damping_speed, "damping_speed", low=0.0, strict=True)
+        self.max_pressure = check_number(max_pressure, "max_pressure", low=0.0, strict=True)
+        self.tau = check_number(pressure_time_constant, "pressure_time_constant", low=0.0, strict=True)
+        self.thread_length = check_number(thread_length, "thread_length", low=0.0, strict=True)
+        self.turns = check_number(turns, "turns", low=0.0, strict=True)
+        self.muscle_length = check_number(muscle_length, "muscle_length", low=0.0, strict=True)
+        self.damping_speed = check_number(damping_speed, "damping_speed", low=0.0, strict=True)
         self.moment_arms = _pair(moment_arms, "moment_arms", low=0.0, strict=True)
         self.joint_limits = _pair(joint_limits, "joint_limits", low=0.0, strict=True)
         self.link_lengths = _pair(link_lengths, "link_lengths", low=0.0, strict=True)
         self.link_masses = _pair(link_masses, "link_masses", low=0.0, strict=True)
         self.friction = _pair(friction, "friction", low=0.0)
-        self.gravity_accel = _number(gravity, "gravity", low=0.0)
+        self.gravity_accel = check_number(gravity, "gravity", low=0.0)
         shortest = self.thread_length / math.sqrt(3)
         for j, joint in enumerate(("shoulder", "elbow")):
             swing = self.moment_arms[j] * self.joint_limits[j]
@@ -203,17 +202,17 @@ class MuscleArmEnv(BatchedTorchEnv):
                 f"target_low[1]..target_high[1] (the elbow) must not straddle 0 (one inverse-kinematics "
                 f"answer per target), got {self.target_low[1]}..{self.target_high[1]}"
             )
-        self.start_spread = _number(start_spread, "start_spread", low=0.0)
+        self.start_spread = check_number(start_spread, "start_spread", low=0.0)
         if self.start_spread > min(self.joint_limits):
             raise ConfigError(
                 f"start_spread must be <= the joint limits {self.joint_limits}, got {start_spread!r}"
             )
-        self.tolerance = _number(tolerance, "tolerance", low=0.0, strict=True)
-        self.hold_time = _number(hold_time, "hold_time", low=0.0, strict=True)
+        self.tolerance = check_number(tolerance, "tolerance", low=0.0, strict=True)
+        self.hold_time = check_number(hold_time, "hold_time", low=0.0, strict=True)
         self.hold_steps = max(1, round(self.hold_time / self.dt))
-        self.distance_cost = _number(distance_cost, "distance_cost", low=0.0)
-        self.pressure_cost = _number(pressure_cost, "pressure_cost", low=0.0)
-        self.max_speed = _number(max_speed, "max_speed", low=0.0, strict=True)
+        self.distance_cost = check_number(distance_cost, "distance_cost", low=0.0)
+        self.pressure_cost = check_number(pressure_cost, "pressure_cost", low=0.0)
+        self.max_speed = check_number(max_speed, "max_speed", low=0.0, strict=True)
         if render_size is not None and (
             isinstance(render_size, bool) or not isinstance(render_size, int) or render_size < 8
         ):

@@ -30,7 +30,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.envs.pendulum import angle_normalize
 from rltorch.envs.spec import VIDEO_SIZE, EnvCapabilities, StateSpace
-from rltorch.errors import ConfigError, check_finite_action
+from rltorch.errors import ConfigError, check_finite_action, check_number
 
 __all__ = ["LAYOUTS", "Layout", "Planet", "SpaceEnv", "SpaceObservationToState", "parse_layout"]
 
@@ -77,18 +77,10 @@ class Layout:
     goal_radius: float
 
 
-def _number(value, key: str, *, low: float | None = None, strict: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{key} must be a finite number, got {value!r}")
-    if low is not None and (value <= low if strict else value < low):
-        raise ConfigError(f"{key} must be {'>' if strict else '>='} {low}, got {value!r}")
-    return float(value)
-
-
 def _point(value, key: str) -> tuple[float, float]:
     if isinstance(value, str) or not isinstance(value, Sequence) or len(value) != 2:
         raise ConfigError(f"{key} must be two numbers [x, y], got {value!r}")
-    return _number(value[0], f"{key}[0]"), _number(value[1], f"{key}[1]")
+    return check_number(value[0], f"{key}[0]"), check_number(value[1], f"{key}[1]")
 
 
 def _mapping(value, key: str, allowed: Sequence[str]) -> Mapping:
@@ -119,7 +111,7 @@ def parse_layout(layout) -> Layout:
     for key in ("half_width", "planets", "start", "goal"):
         if key not in spec:
             raise ConfigError(f"layout.{key} is missing")
-    half_width = _number(spec["half_width"], "layout.half_width", low=0.0, strict=True)
+    half_width = check_number(spec["half_width"], "layout.half_width", low=0.0, strict=True)
     raw_planets = spec["planets"]
     if isinstance(raw_planets, (str, Mapping)) or not isinstance(raw_planets, Sequence) or not raw_planets:
         raise ConfigError(
@@ -134,10 +126,10 @@ def parse_layout(layout) -> Layout:
             raise ConfigError(f"{key} lacks {missing}")
         planets.append(
             Planet(
-                _number(entry["x"], f"{key}.x"),
-                _number(entry["y"], f"{key}.y"),
-                _number(entry["radius"], f"{key}.radius", low=0.0, strict=True),
-                _number(entry["mu"], f"{key}.mu", low=0.0),
+                check_number(entry["x"], f"{key}.x"),
+                check_number(entry["y"], f"{key}.y"),
+                check_number(entry["radius"], f"{key}.radius", low=0.0, strict=True),
+                check_number(entry["mu"], f"{key}.mu", low=0.0),
             )
         )
     start = _mapping(spec["start"], "layout.start", ("low", "high", "speed"))
@@ -153,7 +145,7 @@ def parse_layout(layout) -> Layout:
                 f"layout.{name}.low must be <= layout.{name}.high, got {list(low)} > {list(high)}"
             )
         margin = (
-            _number(goal.get("radius", 1.0), "layout.goal.radius", low=0.0, strict=True)
+            check_number(goal.get("radius", 1.0), "layout.goal.radius", low=0.0, strict=True)
             if name == "goal"
             else 0
         )
@@ -172,10 +164,10 @@ def parse_layout(layout) -> Layout:
         planets=tuple(planets),
         start_low=boxes["start"][0],
         start_high=boxes["start"][1],
-        start_speed=_number(start.get("speed", 0.0), "layout.start.speed", low=0.0),
+        start_speed=check_number(start.get("speed", 0.0), "layout.start.speed", low=0.0),
         goal_low=boxes["goal"][0],
         goal_high=boxes["goal"][1],
-        goal_radius=_number(goal.get("radius", 1.0), "layout.goal.radius", low=0.0, strict=True),
+        goal_radius=check_number(goal.get("radius", 1.0), "layout.goal.radius", low=0.0, strict=True),
     )
 
 
@@ -240,20 +232,20 @@ class SpaceEnv(BatchedTorchEnv):
         seed: int | None = None,
     ):
         self.layout = parse_layout(layout)
-        self.dt = _number(dt, "dt", low=0.0, strict=True)
+        self.dt = check_number(dt, "dt", low=0.0, strict=True)
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise ConfigError(f"substeps must be an integer >= 1, got {substeps!r}")
         self.substeps = substeps
-        self.max_thrust = _number(max_thrust, "max_thrust", low=0.0, strict=True)
-        self.max_turn = _number(max_turn, "max_turn", low=0.0, strict=True)
-        self.fuel_cost = _number(fuel_cost, "fuel_cost", low=0.0)
-        self.progress = _number(progress, "progress", low=0.0)
-        self.goal_reward = _number(goal_reward, "goal_reward", low=0.0)
-        self.crash_penalty = _number(crash_penalty, "crash_penalty", low=0.0)
+        self.max_thrust = check_number(max_thrust, "max_thrust", low=0.0, strict=True)
+        self.max_turn = check_number(max_turn, "max_turn", low=0.0, strict=True)
+        self.fuel_cost = check_number(fuel_cost, "fuel_cost", low=0.0)
+        self.progress = check_number(progress, "progress", low=0.0)
+        self.goal_reward = check_number(goal_reward, "goal_reward", low=0.0)
+        self.crash_penalty = check_number(crash_penalty, "crash_penalty", low=0.0)
         self.goal_speed = (
-            None if goal_speed is None else _number(goal_speed, "goal_speed", low=0.0, strict=True)
+            None if goal_speed is None else check_number(goal_speed, "goal_speed", low=0.0, strict=True)
         )
-        self.max_speed = _number(max_speed, "max_speed", low=0.0, strict=True)
+        self.max_speed = check_number(max_speed, "max_speed", low=0.0, strict=True)
         if render_size is not None and (
             isinstance(render_size, bool) or not isinstance(render_size, int) or render_size < 8
         ):

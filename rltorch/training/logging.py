@@ -178,7 +178,9 @@ class RunLogger:
                 height=height, width=width, colorspace=channels, encoded_image_string=gif_bytes(frames, fps)
             )
             with self.events():
-                self.writer.file_writer.add_summary(Summary(value=[Summary.Value(tag=tag, image=image)]), step)
+                self.writer.file_writer.add_summary(
+                    Summary(value=[Summary.Value(tag=tag, image=image)]), step
+                )
 
     def text(self, tag: str, text: str, step: int = 0) -> None:
         if self.writer is not None:
