@@ -1,12 +1,13 @@
-"""What the batched pure-torch envs share (pendulums, cart-pole, the cascade): argument checks, a
-generator seeded by ``set_seed``, and the specs of a bounded 1-D control input, a scalar reward and
-done / terminated / truncated flags."""
+"""What the batched pure-torch envs share (pendulums, cart-pole, the cascade, LQR, space, the muscle
+arm): argument checks, a generator seeded by ``set_seed``, the reset and step outputs, and the specs
+of a bounded 1-D control input or of a goal-reaching env's boxes, a scalar reward and done /
+terminated / truncated flags."""
 
 from __future__ import annotations
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from rltorch.envs.snapshot import GeneratorEnv
@@ -127,6 +128,42 @@ class BatchedTorchEnv(GeneratorEnv, EnvBase):
         """action in [-bound, bound] (one value per copy), a scalar reward, the three done flags."""
         shape = self.batch_size
         self.action_spec = Bounded(-bound, bound, shape=(*shape, 1), dtype=self.dtype, device=self.device)
+        self._set_reward_and_done_specs()
+
+    def _set_box_specs(self, observation, state, action) -> None:
+        """Specs of a goal-reaching env from its boxes, each a (low [d], high [d]) pair: the
+        observation with an ``is_success`` flag, the physical ``state`` and ``step_count`` (also the
+        state spec, for exact resets), the action, a scalar reward and the three done flags."""
+        shape = self.batch_size
+
+        def box(low, high, device=None):
+            size = low.shape[-1]
+            return Bounded(
+                low.cpu().expand(*shape, size),
+                high.cpu().expand(*shape, size),
+                shape=(*shape, size),
+                dtype=self.dtype,
+                device=device,
+            )
+
+        def state_entries():
+            return {
+                "state": box(*state),
+                "step_count": Unbounded(shape=(*shape, 1), dtype=torch.int64, device=self.device),
+            }
+
+        self.observation_spec = Composite(
+            observation=box(*observation),
+            is_success=Binary(n=1, shape=(*shape, 1), dtype=torch.bool, device=self.device),
+            **state_entries(),
+            shape=shape,
+        ).to(self.device)
+        self.state_spec = Composite(**state_entries(), shape=shape).to(self.device)
+        self.action_spec = box(*action, device=self.device)
+        self._set_reward_and_done_specs()
+
+    def _set_reward_and_done_specs(self) -> None:
+        shape = self.batch_size
         self.reward_spec = Unbounded(shape=(*shape, 1), dtype=self.dtype, device=self.device)
         self.done_spec = Composite(
             {

@@ -20,7 +20,6 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torch import nn
-from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.envs.spec import VIDEO_SIZE, EnvCapabilities, StateSpace
@@ -272,47 +271,11 @@ class MuscleArmEnv(BatchedTorchEnv):
         return low, high
 
     def _make_specs(self) -> None:
-        shape = self.batch_size
         (a, b), s, p, r = self.joint_limits, self.max_speed, self.max_pressure, self.reach
         obs_low = torch.tensor([-a, -b, -s, -s, 0, 0, 0, 0, -2 * r, -2 * r, -r, -r, 0], dtype=self.dtype)
         obs_high = torch.tensor([a, b, s, s, p, p, p, p, 2 * r, 2 * r, r, r, 1], dtype=self.dtype)
         state_low, state_high = self._state_box()
-
-        def state_entries():
-            return {
-                "state": Bounded(
-                    state_low.expand(*shape, 11),
-                    state_high.expand(*shape, 11),
-                    shape=(*shape, 11),
-                    dtype=self.dtype,
-                ),
-                "step_count": Unbounded(shape=(*shape, 1), dtype=torch.int64, device=self.device),
-            }
-
-        self.observation_spec = Composite(
-            observation=Bounded(
-                obs_low.expand(*shape, 13), obs_high.expand(*shape, 13), shape=(*shape, 13), dtype=self.dtype
-            ),
-            is_success=Binary(n=1, shape=(*shape, 1), dtype=torch.bool, device=self.device),
-            **state_entries(),
-            shape=shape,
-        ).to(self.device)
-        self.state_spec = Composite(**state_entries(), shape=shape).to(self.device)
-        self.action_spec = Bounded(
-            self.action_low.cpu().expand(*shape, 4),
-            self.action_high.cpu().expand(*shape, 4),
-            shape=(*shape, 4),
-            dtype=self.dtype,
-            device=self.device,
-        )
-        self.reward_spec = Unbounded(shape=(*shape, 1), dtype=self.dtype, device=self.device)
-        self.done_spec = Composite(
-            {
-                key: Categorical(2, shape=(*shape, 1), dtype=torch.bool, device=self.device)
-                for key in ("done", "terminated", "truncated")
-            },
-            shape=shape,
-        )
+        self._set_box_specs((obs_low, obs_high), (state_low, state_high), (self.action_low, self.action_high))
 
     # -- the model ---------------------------------------------------------------------------------
 

@@ -25,7 +25,6 @@ import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torch import nn
-from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.envs.pendulum import angle_normalize
@@ -304,45 +303,11 @@ class SpaceEnv(BatchedTorchEnv):
         return -high, high
 
     def _make_specs(self) -> None:
-        shape = self.batch_size
         w, s = self.layout.half_width, self.max_speed
         obs_high = torch.tensor([w, w, s, s, 1.0, 1.0, 2 * w, 2 * w], dtype=self.dtype)
         state_low, state_high = self._state_box()
-
-        def state_entries():
-            return {
-                "state": Bounded(
-                    state_low.expand(*shape, 7),
-                    state_high.expand(*shape, 7),
-                    shape=(*shape, 7),
-                    dtype=self.dtype,
-                ),
-                "step_count": Unbounded(shape=(*shape, 1), dtype=torch.int64, device=self.device),
-            }
-
-        self.observation_spec = Composite(
-            observation=Bounded(
-                (-obs_high).expand(*shape, 8), obs_high.expand(*shape, 8), shape=(*shape, 8), dtype=self.dtype
-            ),
-            is_success=Binary(n=1, shape=(*shape, 1), dtype=torch.bool, device=self.device),
-            **state_entries(),
-            shape=shape,
-        ).to(self.device)
-        self.state_spec = Composite(**state_entries(), shape=shape).to(self.device)
-        self.action_spec = Bounded(
-            self.action_low.cpu().expand(*shape, 2),
-            self.action_high.cpu().expand(*shape, 2),
-            shape=(*shape, 2),
-            dtype=self.dtype,
-            device=self.device,
-        )
-        self.reward_spec = Unbounded(shape=(*shape, 1), dtype=self.dtype, device=self.device)
-        self.done_spec = Composite(
-            {
-                key: Categorical(2, shape=(*shape, 1), dtype=torch.bool, device=self.device)
-                for key in ("done", "terminated", "truncated")
-            },
-            shape=shape,
+        self._set_box_specs(
+            (-obs_high, obs_high), (state_low, state_high), (self.action_low, self.action_high)
         )
 
     # -- the model ---------------------------------------------------------------------------------
