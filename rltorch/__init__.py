@@ -4,8 +4,9 @@ Layers, bottom to top; a module imports only from its own package and from packa
 layers (``tests/test_layers.py`` walks every import, lazy ones included), and nothing outside
 ``rltorch.training``, ``rltorch.report`` and ``rltorch.cli`` loads Hydra or OmegaConf:
 
-1. ``errors``, ``choices``, ``compat``, ``plots``, ``conf``: one error type, the allowed values, the
-   TorchRL privates we touch, figures, the Hydra configs (YAML)
+1. ``errors``, ``choices``, ``compat``, ``deferred_compiler``, ``plots``, ``conf``: one error type, the
+   allowed values, the TorchRL privates we touch, ``torch._dynamo`` loaded only when something
+   compiles (installed by ``import rltorch``), figures, the Hydra configs (YAML)
 2. ``settings`` (declared config fields), ``mdp`` (finite MDPs)
 3. ``control``: PID
 4. ``approximators`` (feature maps, heads, the action grid), ``exploration`` (schedules, policies)
@@ -22,7 +23,7 @@ layers (``tests/test_layers.py`` walks every import, lazy ones included), and no
 __version__ = "0.1.0"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "choices", "compat", "plots", "conf"),
+    ("errors", "choices", "compat", "deferred_compiler", "plots", "conf"),
     ("settings", "mdp"),
     ("control",),
     ("approximators", "exploration"),
@@ -35,3 +36,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("report",),
     ("cli",),
 )
+
+from rltorch.deferred_compiler import install as _defer_dynamo  # noqa: E402
+
+_defer_dynamo()

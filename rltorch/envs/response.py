@@ -7,6 +7,7 @@ import math
 import numpy as np
 import torch
 from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from rltorch.envs import make_env
@@ -46,7 +47,12 @@ def step_response(cfg, policy, step: float = STEP) -> dict[str, np.ndarray]:
     td = env.reset(start, set_state=True)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(
-            env.max_steps, policy, tensordict=td, auto_reset=False, break_when_any_done=True
+            env.max_steps,
+            policy,
+            tensordict=td,
+            auto_reset=False,
+            break_when_any_done=True,
+            trust_policy=isinstance(policy, TensorDictModuleBase),
         )
     out = trace(rollout[0], env.tau)
     # prepend the start (t = 0) so the response starts at x = 0

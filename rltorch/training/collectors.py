@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import ExplorationType
@@ -52,6 +53,9 @@ def build_collector(cfg, parts, *, random_frames: int, worker_log: Path | None =
     each)."""
     algorithm = parts.algorithm
     common = {
+        # a TensorDictModule is what TorchRL's compatibility check would return unchanged; trusting
+        # it skips the check's isinstance against torch._dynamo (which would load Dynamo)
+        "trust_policy": isinstance(algorithm.acting_policy, TensorDictModuleBase),
         "frames_per_batch": algorithm.frames_per_batch,
         "total_frames": -1,
         "init_random_frames": random_frames or None,

@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 
 import torch
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -67,7 +68,13 @@ def evaluate(
     if seed is not None:
         env.set_seed(int(seed))
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(max_steps, policy, break_when_any_done=False, break_when_all_done=True)
+        rollout = env.rollout(
+            max_steps,
+            policy,
+            break_when_any_done=False,
+            break_when_all_done=True,
+            trust_policy=isinstance(policy, TensorDictModuleBase),
+        )
     reward = rollout.get(("next", "reward")).reshape(*rollout.batch_size, -1).sum(-1)
     done = rollout.get(("next", "done")).reshape(*rollout.batch_size, -1).any(-1)
     if reward.ndim == 1:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from omegaconf import open_dict
+from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from rltorch.envs.build import build_env
@@ -94,6 +95,7 @@ def rendered_episode(cfg, parts) -> np.ndarray:
                 auto_reset=False,
                 tensordict=start,
                 callback=lambda env_, _: frames.append(env_.base_env.render_frames()[0]),
+                trust_policy=isinstance(parts.algorithm.eval_policy, TensorDictModuleBase),
             )
     finally:
         env.close()

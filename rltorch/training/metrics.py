@@ -8,10 +8,27 @@ Episode returns are summed here, batched over copies, rather than by TorchRL's `
 
 from __future__ import annotations
 
+import os
+import time
 from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
+
+
+def seconds_since_process_start() -> float | None:
+    """Wall seconds since this process started: Linux's start time in clock ticks since boot
+    against ``CLOCK_BOOTTIME``; else psutil's create time if it is installed; else None."""
+    try:
+        with open("/proc/self/stat") as stat:
+            ticks = int(stat.read().rsplit(")", 1)[1].split()[19])
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        try:
+            import psutil
+        except ImportError:
+            return None
+        return time.time() - psutil.Process().create_time()
 
 
 @dataclass

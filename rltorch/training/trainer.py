@@ -33,7 +33,13 @@ from rltorch.training.collectors import (
 from rltorch.training.evaluation import EvalResult
 from rltorch.training.hooks import POINTS, Evaluate, LogScalars, LogSurfaces, default_hooks
 from rltorch.training.logging import RunLogger
-from rltorch.training.metrics import Counters, EpisodeTracker, UpdateWindow, non_finite
+from rltorch.training.metrics import (
+    Counters,
+    EpisodeTracker,
+    UpdateWindow,
+    non_finite,
+    seconds_since_process_start,
+)
 from rltorch.training.parts import Parts
 from rltorch.training.rundir import CHECKPOINT_DIR, WORKER_LOG
 from rltorch.training.state import fingerprint
@@ -71,6 +77,7 @@ class Trainer:
         self.stopped = False
         self.collector = None
         self.final_collection: dict | None = None
+        self.startup_s: float | None = None  # process start to this segment's first env step (or sweep)
         hooks = default_hooks(cfg)
         self.evaluation = next(hook for hook in hooks if isinstance(hook, Evaluate))
         self.hooks = {point: [hook for hook in hooks if hook.point == point] for point in POINTS}
@@ -109,6 +116,7 @@ class Trainer:
                     f"resume: env {self.parts.info.name!r} with collector.backend={cfg.collector.backend} saves "
                     f"no copy state, so the copies restart and their episodes in progress are dropped"
                 )
+        self.startup_s = seconds_since_process_start()
         try:
             for batch in self.batches(collector):
                 previous = self.step
@@ -303,6 +311,7 @@ class Trainer:
             "wall_time_s": round(wall, 3),
             "train_wall_time_s": round(wall - eval_wall, 3),
             "eval_wall_time_s": round(eval_wall, 3),
+            "startup_s": None if self.startup_s is None else round(self.startup_s, 3),
             "eval": dict(self.last_eval),
             "eval_history": self.eval_history,
             "diverged": self.diverged is not None,
