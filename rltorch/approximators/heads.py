@@ -65,9 +65,12 @@ class LinearHead(nn.Module):
             self.theta.copy_(theta)
 
     def head(self, phi: torch.Tensor) -> torch.Tensor:
-        if phi.shape[-1] != self.num_features:
+        theta = self.theta
+        if phi.shape[-1] != theta.shape[-2]:
             raise ConfigError(f"features have {phi.shape[-1]} entries but theta expects {self.num_features}")
-        return (phi.unsqueeze(-2) @ self.theta).squeeze(-2)
+        if theta.dim() == 2:
+            return phi @ theta  # the same matrix product as the ensemble form below, one kernel call less
+        return (phi.unsqueeze(-2) @ theta).squeeze(-2)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(x))
@@ -134,15 +137,15 @@ class LinearPolicy(LinearHead):
         self.squash, self.odd = squash, bool(odd)
         self.register_buffer("action_low", low)
         self.register_buffer("action_high", high)
+        self.register_buffer("action_mid", (high + low) / 2, persistent=False)
+        self.register_buffer("action_half", (high - low) / 2, persistent=False)
 
     def unclipped(self, x):
         z = super().forward(x)
         if self.odd:
             z = (z - super().forward(-x)) / 2
         if self.squash == "tanh":
-            return (self.action_high + self.action_low) / 2 + (
-                self.action_high - self.action_low
-            ) / 2 * torch.tanh(z)
+            return self.action_mid + self.action_half * torch.tanh(z)
         return z
 
     def forward(self, x):
