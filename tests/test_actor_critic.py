@@ -577,3 +577,19 @@ def test_short_batched_cacla_run_on_the_torch_pendulum_beats_a_random_policy_by_
     assert returns[0] < -1000
     assert max(returns) > -400, returns
     assert not summary["diverged"]
+
+
+def test_the_single_member_head_and_the_tanh_squash_are_the_ensemble_forms_bit_for_bit():
+    """phi @ theta is the product the ensemble form (phi.unsqueeze(-2) @ theta).squeeze(-2) folds
+    to, and mid + half * tanh(z) from buffers is the squash computed from the bounds each call."""
+    from rltorch.approximators.features import MLPFeatures
+
+    torch.manual_seed(0)
+    policy = LinearPolicy(MLPFeatures(3, (64, 64)), [-2.0, -1.0], [2.0, 3.0], squash="tanh", init="normal")
+    x = torch.randn(256, 3)
+    phi = policy.features(x)
+    assert torch.equal(policy.head(phi), (phi.unsqueeze(-2) @ policy.theta).squeeze(-2))
+    z = policy.head(phi)
+    low, high = policy.action_low, policy.action_high
+    assert torch.equal(policy.unclipped(x), (high + low) / 2 + (high - low) / 2 * torch.tanh(z))
+    assert "action_mid" not in policy.state_dict()  # checkpoints unchanged
