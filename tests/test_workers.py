@@ -190,6 +190,41 @@ def test_an_unstable_plant_stops_the_run_naming_the_env_copy_and_step(tmp_path):
     assert not (run_dir / "summary.json").exists()
 
 
+@pytest.mark.slow
+def test_an_env_raising_in_this_process_is_one_error_naming_it(tmp_path, monkeypatch, capsys):
+    """``collector.backend=local``: the training env (not the evaluation copy) raises at its 28th step,
+    in the batch after env step 192: one error naming the env, the exception and the batch, the
+    traceback in the run directory's ``collector_worker.log`` rather than on the console; this
+    process's copies stopped mid-batch, so no checkpoint is written after the failure and the one
+    of step 128 is what the resumed run (the env healthy again) continues from to the end."""
+    from faulty_envs import faulty_build_env
+
+    from rltorch.training import parts
+
+    def training_env_fails(cfg_env, **kwargs):
+        if "num_envs" in kwargs:  # the evaluation env
+            return parts_build_env(cfg_env, **kwargs)
+        return faulty_build_env(cfg_env, fault={"at": 28, "kind": "raise"}, **kwargs)
+
+    parts_build_env = parts.build_env
+    monkeypatch.setattr(parts, "build_env", training_env_fails)
+    run_dir = tmp_path / "run"
+    with pytest.raises(ConfigError) as error:
+        train(compose_config(SMALL), run_dir)
+    monkeypatch.undo()
+    log = run_dir / "collector_worker.log"
+    assert str(error.value) == (
+        "collector.backend=local: collecting from env 'pendulum' raised RuntimeError: the simulation became "
+        f"unstable at step 28 (its traceback: {log}), in the batch after env step 192; stopping, the "
+        f"checkpoints before it are intact (resume={run_dir} continues from step_0000000128.pt)"
+    )
+    assert "Traceback" not in capsys.readouterr().err
+    assert "Traceback" in log.read_text() and "faulty_envs.py" in log.read_text()
+    assert checkpoint_steps(run_dir) == [128]
+    summary = train(compose_config(SMALL), run_dir, resume=True)
+    assert (summary["env_steps"], summary["segments"]) == (384, 2)
+
+
 # --- collector.backend=ray ----------------------------------------------------------------------------
 
 

@@ -19,6 +19,7 @@ import os
 import queue
 import signal
 import socket
+import traceback
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -147,8 +148,14 @@ def watched_batches(cfg, collector, worker_log: Path | None = None) -> Iterator[
 
 def worker_failure(cfg, collector, error: BaseException, worker_log: Path | None) -> str | None:
     """What ``error``, raised by ``collector``'s iteration, says about its workers in one line; None
-    where it is not a worker's failure (a bug: it propagates as it is)."""
+    where it is not a worker's failure (a bug: it propagates as it is). In this process
+    (``collector.backend=local``) whatever the env or the acting policy raised while collecting
+    is that line, its traceback in ``worker_log``."""
     backend = cfg.collector.backend
+    if backend == "local":
+        if isinstance(error, ConfigError):  # already the one line a bad input gets
+            return None
+        return f"collector.backend=local: collecting from env {cfg.env.name!r} raised {_saved(error, worker_log)}"
     if backend == "async":
         ended = [process for process in collector.procs if _exitcode(process) is not None]
         if not ended and not isinstance(error, WorkerFailed):
@@ -169,6 +176,19 @@ def worker_failure(cfg, collector, error: BaseException, worker_log: Path | None
         )
         return f"collector.backend=ray: {what} ({type(error).__name__}: {lines[0]}) on {where}"
     return None
+
+
+def _saved(error: BaseException, log: Path | None) -> str:
+    """``Type: message`` of ``error``; its traceback written to ``log`` (named) rather than printed."""
+    lines = str(error).strip().splitlines()
+    what = f"{type(error).__name__}: {lines[0]}" if lines else type(error).__name__
+    if log is None:
+        return what
+    try:
+        log.write_text("".join(traceback.format_exception(error)))
+    except OSError:
+        return what
+    return f"{what} (its traceback: {log})"
 
 
 def _exitcode(process) -> int | None:

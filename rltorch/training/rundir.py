@@ -22,9 +22,7 @@ SUMMARY_FILE = "summary.json"
 CONFIG_FILE = "config.yaml"
 CHECKPOINT_DIR = "checkpoints"
 LOCK_FILE = ".lock"
-WORKER_LOG = (
-    "collector_worker.log"  # collector.backend=async: the worker's stderr (its traceback, if it raised)
-)
+WORKER_LOG = "collector_worker.log"  # async: the worker's stderr; local: the traceback of a failed collection
 
 
 def atomic_write(path: Path, write: Callable, *, binary: bool = True) -> Path:

@@ -137,6 +137,12 @@ class Trainer:
         except WorkerFailed as failure:
             if self.stop is not None and self.stop.signum is not None:
                 raise self.preempt() from None  # a scheduler's signal to the whole job ended the worker too
+            if (
+                cfg.collector.backend == "local"
+            ):  # this process's copies stopped mid-batch: no boundary to save
+                raise ConfigError(
+                    f"{failure}, in the batch after env step {counters.env_steps}; stopping, {self.last_good()}"
+                ) from None
             raise ConfigError(f"{failure}; {self.stop_checkpoint()}") from None
         finally:
             if collector is not None:
