@@ -7,8 +7,9 @@ training time are measured side by side on the same machine. Each is evaluated e
 steps with 10 deterministic episodes from fixed start states and stops at the first evaluation
 whose mean return is >= -200 (the stopping rule). Reported per run:
 
-- env steps and seconds until then: ``startup`` (process start to the first env step: imports,
-  env and network construction), ``train`` (from the first env step, evaluation time excluded)
+- env steps and seconds until then: ``startup`` (process start to the first env step: the
+  interpreter, imports, env and network construction; rltorch's summary ``startup_s``, the same
+  clock for SB3), ``train`` (from the first env step, evaluation time excluded)
   and ``whole`` = startup + train;
 - ``judged``: the stopped policy's mean return on 20 other start states, which neither the
   training nor the stopping rule saw, on gymnasium's own Pendulum-v1 (reset seeds 50,000-50,019).
@@ -104,7 +105,9 @@ def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
     actor = parts.algorithm.eval_policy.module
     with torch.no_grad():
         judged = judge(lambda obs: actor(torch.as_tensor(obs, dtype=torch.float32)).numpy())
-    startup = finished - PROCESS_START - summary["wall_time_s"]
+    startup = summary["startup_s"]  # process start (the interpreter's own included) to the first env step
+    if startup is None:
+        startup = finished - PROCESS_START - summary["wall_time_s"]
     hit = next((h for h in summary["eval_history"] if h["return_mean"] >= THRESHOLD), None)
     return {
         "steps_to": hit and hit["env_steps"],
@@ -147,7 +150,10 @@ def worker_sb3(learner: str, seed: int, max_steps: int) -> dict:
 
         def _on_training_start(self) -> None:
             self.started = time.perf_counter()
-            self.startup = time.time() - PROCESS_START
+            from rltorch.training.metrics import seconds_since_process_start
+
+            since_start = seconds_since_process_start()  # the same clock as rltorch's startup_s
+            self.startup = time.time() - PROCESS_START if since_start is None else since_start
 
         def _on_step(self) -> bool:
             if self.num_timesteps % EVAL_EVERY:
