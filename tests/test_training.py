@@ -388,6 +388,8 @@ def test_submitit_slurm_launcher_config_composes():
 @pytest.mark.slow
 @pytest.mark.subprocess
 def test_joblib_multirun_two_seeds(tmp_path):
+    """Two seeds on joblib's workers, each its own run directory; a second multirun pointed at the
+    same ``hydra.sweep.dir`` is refused before it writes anything."""
     sweep = tmp_path / "sweep"
     result = run_script(
         "-m",
@@ -404,6 +406,16 @@ def test_joblib_multirun_two_seeds(tmp_path):
     assert sorted(s["seed"] for s in summaries) == [0, 1]
     assert all(s["env_steps"] == 512 for s in summaries)
     assert summaries[0]["eval"]["return_mean"] != summaries[1]["eval"]["return_mean"]
+    records = {p: p.read_bytes() for p in [sweep / "multirun.yaml", *sweep.glob("*/.hydra/*.yaml")]}
+    again = run_script(
+        "-m", "seed=5,6", *QUIET, "train.total_steps=512", f"hydra.sweep.dir={sweep}", cold=True
+    )
+    assert again.returncode == 2, again.stderr
+    assert last_line(again.stderr) == (
+        f"error: hydra.sweep.dir={sweep} already holds a sweep (multirun.yaml); give the multirun a new "
+        "hydra.sweep.dir (or continue one of its runs with resume=<its run directory>)"
+    )
+    assert {p: p.read_bytes() for p in records} == records  # the first sweep's records untouched
 
 
 @pytest.mark.slow

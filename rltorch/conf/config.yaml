@@ -24,3 +24,6 @@ hydra:
   job:
     name: train  # the job log is <run_dir>/train.log, whichever command started the run
     chdir: false
+  callbacks:
+    fresh_sweep_directory:  # a second multirun into the same hydra.sweep.dir is refused
+      _target_: rltorch.training.sweep.FreshSweepDirectory
