@@ -39,6 +39,7 @@ import importlib.abc
 import importlib.machinery
 import os
 import sys
+import threading
 import types
 import weakref
 
@@ -47,6 +48,8 @@ OPT_OUT = "RLTORCH_EAGER_DYNAMO"
 _allowed: list = []  # allow_in_graph(fn) calls made before Dynamo loaded
 _disabled: weakref.WeakSet = weakref.WeakSet()  # deferred disable wrappers to resolve at load
 _torch_broadcast_shapes = None  # torch's own, once ours stood in for it
+_executing = threading.RLock()  # one thread executes the real module; the others wait for it
+_executor: int | None = None  # that thread, while it runs the module
 
 
 def loaded() -> bool:
@@ -169,21 +172,33 @@ class _DeferredModule(types.ModuleType):
     """``torch._dynamo`` before it has executed; any missing attribute executes it."""
 
     def __getattr__(self, name: str):
-        if name.startswith("__") and name.endswith("__") and name != "__all__":
-            raise AttributeError(name)
+        if (
+            name.startswith("__") and name.endswith("__") and name != "__all__"
+        ) or _executor == threading.get_ident():
+            raise AttributeError(name)  # the executing thread sees a partly run module, as in any import
         return getattr(_execute(self), name)
 
 
 def _execute(module: types.ModuleType) -> types.ModuleType:
     """Runs the real ``torch._dynamo`` into ``module``; then the remembered registrations."""
-    if not isinstance(module, _DeferredModule):
+    with _executing:
+        return _execute_locked(module)
+
+
+def _execute_locked(module: types.ModuleType) -> types.ModuleType:
+    global _executor
+    if not isinstance(module, _DeferredModule) or _executor is not None:  # done, or this thread is running it
         return module
-    module.__class__ = types.ModuleType
     for name, value in DEFERRED.items():
         if module.__dict__.get(name) is value:
             del module.__dict__[name]
     _use_own_broadcast_shapes(False)
-    module.__spec__.loader.exec_module(module)
+    _executor = threading.get_ident()
+    try:
+        module.__spec__.loader.exec_module(module)
+    finally:
+        _executor = None
+    module.__class__ = types.ModuleType  # only now: another thread's lookup waits on the lock until here
     for fn in _allowed:
         module.allow_in_graph(fn)
     _allowed.clear()
@@ -231,7 +246,7 @@ class DynamoFinder(importlib.abc.MetaPathFinder):
             return spec
         if name.startswith(NAME + "."):
             parent = sys.modules.get(NAME)
-            if isinstance(parent, _DeferredModule):
+            if isinstance(parent, _DeferredModule) and _executor != threading.get_ident():
                 _execute(parent)
                 if name in sys.modules:
                     return importlib.machinery.ModuleSpec(name, _Existing(sys.modules[name]))

@@ -125,7 +125,7 @@ def test_an_eager_run_loads_no_compiler_and_compiling_afterwards_works(tmp_path)
 
 @pytest.mark.slow
 @pytest.mark.subprocess
-def test_a_submodule_import_loads_one_dynamo_and_the_opt_out_loads_it_at_once():
+def test_a_submodule_import_or_four_threads_load_one_dynamo_and_the_opt_out_loads_it_at_once():
     out = _python(
         """
         import sys
@@ -136,6 +136,28 @@ def test_a_submodule_import_loads_one_dynamo_and_the_opt_out_loads_it_at_once():
         import torch
         assert dc.loaded() and config is torch._dynamo.config is sys.modules["torch._dynamo.config"]
         assert config.__spec__.name == "torch._dynamo.config"
+        print("ok")
+        """
+    )
+    assert out.strip() == "ok"
+    out = _python(
+        """
+        import sys, threading
+        import rltorch, tensordict, torch
+        from rltorch import deferred_compiler as dc
+        assert not dc.loaded()
+        seen, errors, go = [], [], threading.Barrier(4)
+        def config():
+            go.wait()
+            try:
+                seen.append(torch._dynamo.config)
+            except Exception as error:
+                errors.append(repr(error))
+        threads = [threading.Thread(target=config) for _ in range(4)]
+        [thread.start() for thread in threads]
+        [thread.join() for thread in threads]
+        assert not errors and len(seen) == 4, errors
+        assert all(c is sys.modules["torch._dynamo.config"] for c in seen) and dc.loaded()
         print("ok")
         """
     )

@@ -26,7 +26,12 @@ TEST_BUDGETS = {
         "DRAWS": 1,
         "CONVERGENCE_ITERATIONS": 500,
     },
-    "04_actor_critic.ipynb": {"ONLINE_STEPS": 25_600, "REPLAY_STEPS": 600, "CASCADE_STEPS": 10_240, "MODEL_UPDATES": 150},
+    "04_actor_critic.ipynb": {
+        "ONLINE_STEPS": 25_600,
+        "REPLAY_STEPS": 600,
+        "CASCADE_STEPS": 10_240,
+        "MODEL_UPDATES": 150,
+    },
     "05_fetch.ipynb": {"TOTAL_STEPS": 400, "EVAL_EVERY": 200, "EVAL_EPISODES": 2},
 }
 
