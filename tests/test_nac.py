@@ -332,3 +332,23 @@ def test_bad_nac_input_is_one_clear_error(tmp_path, overrides, message):
     with pytest.raises(ConfigError, match=message):
         train(cfg, tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_a_diverging_continuous_run_ends_diverged_not_on_its_own_nan_actions(tmp_path):
+    """A critic step of 1000 makes the natural actor-critic's losses non-finite within a few updates:
+    the run ends ``diverged`` with the summary (no evaluation of the NaN policy, whose actions the
+    LQR env would refuse), no final checkpoint, and the cause in ``diverged_at``."""
+    cfg = compose_config(
+        [
+            "algo=nac",
+            "env=lqr",
+            "logger=quiet",
+            "train.total_steps=2000",
+            "eval.episodes=2",
+            "algo.critic_lr=1000",
+        ]
+    )
+    summary = train(cfg, tmp_path / "run")
+    assert summary["diverged"] and summary["env_steps"] < 2000
+    assert "non-finite" in summary["diverged_at"]["reason"]
+    assert summary["eval"]["episodes"] == 0 and summary["final_checkpoint"] is None

@@ -288,7 +288,8 @@ class Trainer:
 
     # -- the end --------------------------------------------------------------------------------
     def finish(self) -> dict:
-        """The final evaluation, scalars, surfaces and checkpoint (none after divergence); the summary."""
+        """The final evaluation, scalars, surfaces and checkpoint (none after divergence: the summary's
+        ``eval`` is then the last evaluation before it, NaN if there was none); the summary."""
         cfg, counters = self.cfg, self.counters
         if self.diverged is not None:
             self.logger.warn(
@@ -296,7 +297,10 @@ class Trainer:
                 f"{self.diverged['reason']}; stopping"
             )
         final_checkpoint = None
-        if self.last_eval is None or self.last_eval_step != self.step:
+        if self.diverged is not None:
+            if self.last_eval is None:  # a diverged policy is not evaluated (its actions may be NaN)
+                self.last_eval = {"return_mean": float("nan"), "return_std": float("nan"), "episodes": 0}
+        elif self.last_eval is None or self.last_eval_step != self.step:
             self.evaluate(video=bool(cfg.logger.video), trajectory=True)
         if self.diverged is None:
             for hook in self.hooks["post_steps"]:
