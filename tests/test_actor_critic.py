@@ -322,6 +322,7 @@ def test_every_actor_critic_trains_checkpoints_and_resumes(tmp_path, overrides):
         (["algo=actor_critic", "algo.update=averaging"], "critic_update='averaging' needs normalized"),
         (["actor=rbf"], "algo='approx_q' has no actor"),
         (["algo=cacla", "algo.actor_odd=true", "algo.input_norm=true"], "algo.actor_odd mirrors"),
+        (["algo=cacla", "algo.critic_optimizer=rmsprop"], r"algo.critic_optimizer='rmsprop' is not one of"),
     ],
 )
 def test_bad_actor_critic_input_is_one_clear_error(tmp_path, overrides, message):
@@ -593,3 +594,19 @@ def test_the_single_member_head_and_the_tanh_squash_are_the_ensemble_forms_bit_f
     low, high = policy.action_low, policy.action_high
     assert torch.equal(policy.unclipped(x), (high + low) / 2 + (high - low) / 2 * torch.tanh(z))
     assert "action_mid" not in policy.state_dict()  # checkpoints unchanged
+
+
+def test_the_critic_can_have_its_own_optimizer():
+    """algo.critic_optimizer=sgd: plain SGD on the critic (the averaging rule's convex step) while the
+    actor keeps algo.optimizer's Adam; null (the default) is algo.optimizer for both."""
+
+    def optimizers(*overrides):
+        cfg = compose_config(["experiment=muscle_arm_averaging_critic", *overrides])
+        algorithm = build_algorithm(cfg, env_info(cfg.env, build_env(cfg.env, num_envs=1, discrete=False)))
+        return type(algorithm.critic_optimizer), type(algorithm.actor_optimizer)
+
+    assert optimizers() == (torch.optim.Adam, torch.optim.Adam)
+    assert optimizers("algo.critic_optimizer=sgd", "algo.critic_lr=1.0") == (
+        torch.optim.SGD,
+        torch.optim.Adam,
+    )

@@ -70,8 +70,12 @@ class GaussianActorCritic(Algorithm):
         )
         self.actor_parameters = list(self.actor.parameters())
         self.critic_parameters = list(self.critic.parameters())
+        critic_optimizer = algo.get("critic_optimizer") or algo.optimizer
         self.critic_optimizer = make_optimizer(
-            algo.optimizer, self.critic_parameters, check_positive(algo.critic_lr, "algo.critic_lr")
+            critic_optimizer,
+            self.critic_parameters,
+            check_positive(algo.critic_lr, "algo.critic_lr"),
+            "algo.critic_optimizer" if algo.get("critic_optimizer") else "algo.optimizer",
         )
         self.flatten = algo.estimator == "td0"
 

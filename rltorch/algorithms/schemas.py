@@ -228,6 +228,9 @@ class ActorCriticConfig(LearnerConfig):
     optimizer: str = setting(
         "adam", choices=choices.OPTIMIZERS, state=True
     )  # adam | sgd (sgd is the deck's plain gradient step)
+    critic_optimizer: str | None = setting(
+        None, choices=choices.OPTIMIZERS, state=True
+    )  # the critic's own: adam | sgd; null = algo.optimizer (update=averaging with sgd and critic_lr <= 1 keeps max|theta| within max(max|theta_0|, r_max / (1 - gamma)))
     actor_squash: str = setting(
         "clip", choices=choices.SQUASHES, state=True
     )  # clip (h = phi^T vartheta, clipped when acting) | tanh (h = mid + half tanh(phi^T vartheta))

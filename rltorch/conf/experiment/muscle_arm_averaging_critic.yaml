@@ -2,8 +2,9 @@
 # experiment=muscle_arm_actor_critic with an averaging-network critic: V(x) = sum_i w_i(x) theta_i with
 # w = softmax(MLP 64-64 / 0.5) (nonnegative, sums to 1), the head theta by deck 001's averaging objective
 # (algo.update=averaging: 1/2 sum_i w_i (y - theta_i)^2; its plain-SGD step is convex and keeps max|theta| within
-# max(max|theta_0|, r_max / (1 - gamma)), but algo.optimizer is shared with the actor and stays Adam here, so
-# that bound is not guaranteed); the trunk stays at its random init (the averaging loss reads the features
+# max(max|theta_0|, r_max / (1 - gamma)); algo.critic_optimizer=sgd algo.critic_lr=1.0 gives that step, while
+# the preset, as measured below, keeps Adam for both, so the bound is not guaranteed here); the trunk stays at
+# its random init (the averaging loss reads the features
 # detached). critic_lr 0.05 (Adam): at the MLP critic's 1e-3 the 64 head entries stay near 0 while
 # the targets are about -4, Delta < 0 everywhere and CACLA never moves the actor (measured: the first
 # benchmark). Same actor, copies, discount, exploration and budget as the MLP critic.
