@@ -31,4 +31,5 @@ ACTOR_GRADIENTS = ("critic", "model")  # algo.actor_gradient: dQ/du from the cri
 TRACKERS = ("none", "csv", "mlflow", "wandb")  # logger.tracker: an experiment tracker beside TensorBoard
 WANDB_MODES = ("offline", "online")
 OBJECTIVES = ("judged.return_mean", "judged.success_rate", "eval.return_mean", "eval.success_rate")
+EVAL_SUCCESS = ("last", "held")  # eval.success: at the last step, or held from eval.success_from
 DTYPES = ("float32", "float64")  # precision of a planning iterate

@@ -57,7 +57,7 @@ def mean_policy(parts):
     return act
 
 
-def run_seed(seed: int, overrides: list[str], starts: int) -> dict:
+def run_seed(seed: int, overrides: list[str], starts: int, start_seed: int = DC_MOTOR_START_SEED) -> dict:
     cfg = compose_config(
         [
             f"experiment={EXPERIMENT}",
@@ -72,8 +72,8 @@ def run_seed(seed: int, overrides: list[str], starts: int) -> dict:
         summary = train(cfg, Path(tmp) / "run")
         _, parts = load_run(Path(tmp) / "run", best=bool(cfg.eval.keep_best))
         _, final_parts = load_run(Path(tmp) / "run")
-    stats = dc_motor_swing_up(mean_policy(parts), starts)
-    final = dc_motor_swing_up(mean_policy(final_parts), starts)
+    stats = dc_motor_swing_up(mean_policy(parts), starts, seed=start_seed)
+    final = dc_motor_swing_up(mean_policy(final_parts), starts, seed=start_seed)
     best = summary.get("best")
     dt = DCMotorPendulumEnv().dt
     return {
@@ -127,6 +127,13 @@ def main(argv=None) -> list[dict]:
     )
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--starts", type=int, default=100, help="swing-up starts per seed")
+    parser.add_argument(
+        "--start-seed",
+        type=int,
+        default=DC_MOTOR_START_SEED,
+        help=f"generator seed of the judged starts (default {DC_MOTOR_START_SEED}, the benchmark's); "
+        "tuning judges on another one, so the benchmark's starts stay unseen",
+    )
     parser.add_argument("--quick", action="store_true", help="seed 0, a quarter of the steps, 20 starts")
     parser.add_argument(
         "--compare-rules", action="store_true", help="also train with the deck's actor rule (w = Delta)"
@@ -149,7 +156,7 @@ def main(argv=None) -> list[dict]:
         "",
         f"experiment={EXPERIMENT}, logger=quiet, train.num_threads=1"
         f"{''.join(' ' + o for o in overrides)}; mean policy h(x); {starts} starts near hanging down "
-        f"(dc_motor_starts, seed {DC_MOTOR_START_SEED}); success = |theta| < 0.1 rad and |thetadot| < 1 rad/s "
+        f"(dc_motor_starts, seed {args.start_seed}); success = |theta| < 0.1 rad and |thetadot| < 1 rad/s "
         "from some t <= 3 s to the end of 5 s; torch threads 1",
         "",
     ]
@@ -160,7 +167,7 @@ def main(argv=None) -> list[dict]:
     for label, rule in rules.items():
         results[label] = []
         for seed in seeds:
-            row = run_seed(seed, overrides + ([rule] if rule else []), starts)
+            row = run_seed(seed, overrides + ([rule] if rule else []), starts, args.start_seed)
             results[label].append(row)
             print(
                 f"{label} seed {seed}: {row['env_steps']} env steps, {row['train_s']:.1f} s training, "

@@ -21,8 +21,11 @@ DEFAULT_MAX_STEPS = 1000
 
 
 def _accepts(factory, name: str) -> bool:
+    """Whether ``factory`` takes the keyword ``name``; an env class is read through its
+    ``__init__`` (TorchRL's env metaclass hides the class's own signature behind ``*args, **kwargs``)."""
     try:
-        return name in inspect.signature(factory).parameters
+        target = factory.__init__ if inspect.isclass(factory) else factory
+        return name in inspect.signature(target).parameters
     except (TypeError, ValueError):
         return False
 
@@ -36,9 +39,11 @@ def build_env(
     discrete: bool = True,
     algorithm: str = "approx_q",
     kwargs_override: dict | None = None,
+    max_steps: int | None = None,
 ) -> TransformedEnv:
     """The env of ``cfg.env`` with ``num_envs`` copies (``kwargs_override``: constructor arguments
-    over ``env.kwargs``, as ``eval.env_kwargs`` gives the evaluation env).
+    over ``env.kwargs``, as ``eval.env_kwargs`` gives the evaluation env; ``max_steps``: its
+    episode length over ``env.max_steps``, as ``eval.max_steps`` gives it).
 
     ``discrete=True``: the action is an index (a continuous action space becomes a grid of
     ``env.num_actions`` values per dimension); ``discrete=False``: the env's own continuous
@@ -53,11 +58,12 @@ def build_env(
     kwargs = {**(cfg_env.kwargs or {}), **(kwargs_override or {})}
     source = "env.kwargs + eval.env_kwargs" if kwargs_override else "env.kwargs"
     step_limit = None
-    if cfg_env.max_steps is not None:
+    max_steps = cfg_env.max_steps if max_steps is None else max_steps
+    if max_steps is not None:
         if _accepts(factory, "max_steps"):
-            kwargs["max_steps"] = int(cfg_env.max_steps)
+            kwargs["max_steps"] = int(max_steps)
         else:
-            step_limit = int(cfg_env.max_steps)
+            step_limit = int(max_steps)
     try:
         base = make_env(cfg_env.name, batch_size=num_envs, seed=seed, **kwargs)
     except TypeError as error:

@@ -39,6 +39,21 @@ from rltorch.training.trainer import Trainer
 log = logging.getLogger("rltorch.train")
 
 
+def check_eval_success(cfg_eval) -> None:
+    """``eval.success_from`` belongs to ``eval.success=held`` and lies within ``eval.max_steps``."""
+    rule, start = str(cfg_eval.get("success", "last")), int(cfg_eval.get("success_from", 0))
+    if rule != "held" and start != 0:
+        raise ConfigError(
+            f"eval.success_from={start} applies to eval.success=held only (eval.success={rule!r}); "
+            "set eval.success=held or eval.success_from=0"
+        )
+    max_steps = cfg_eval.get("max_steps")
+    if rule == "held" and max_steps is not None and start > int(max_steps):
+        raise ConfigError(
+            f"eval.success_from={start} lies past the end of the eval.max_steps={max_steps}-step episodes"
+        )
+
+
 def check_config(cfg) -> None:
     """Every numeric key and choice against the rule on its field (:func:`validate_values`), then
     what spans several keys or needs torch; each failure is one ConfigError naming the key."""
@@ -72,6 +87,7 @@ def check_config(cfg) -> None:
         if collector.ray_address is not None:
             check_ray_address(str(collector.ray_address))
     check_tracker(cfg.logger)
+    check_eval_success(cfg.eval)
     judge = cfg.get("judge")
     if judge is not None and int(judge.episodes) > 0:
         if int(judge.seed) == int(cfg.eval.seed):

@@ -250,6 +250,15 @@ class EvalConfig:
     # constructor arguments of the evaluation env over env.kwargs (e.g. its start distribution)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     keep_best: bool = False  # save the best-evaluated policy (success, then return): checkpoints/best.pt
+    max_steps: int | None = setting(
+        None, AT_LEAST_1
+    )  # steps of each evaluation episode (the evaluation env truncates there); null: the env's episode length
+    success: str = setting(
+        "last", choices=choices.EVAL_SUCCESS
+    )  # an episode's success (envs with is_success): last (at its last step) | held (at every step from eval.success_from to its end)
+    success_from: int = setting(
+        0, AT_LEAST_0
+    )  # held: the step (the state after that many) from which the state must stay in the success set; <= the episode's steps
 
 
 @dataclass

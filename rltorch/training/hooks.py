@@ -15,7 +15,7 @@ import time
 
 from rltorch.algorithms.networks import parameter_norm
 from rltorch.errors import ConfigError
-from rltorch.training.evaluation import EvalResult, evaluate
+from rltorch.training.evaluation import EvalResult, eval_options, evaluate
 from rltorch.training.media import rendered_episode, surface_figure, trajectory_image
 from rltorch.training.state import best_eval
 
@@ -118,6 +118,13 @@ class Evaluate(Hook):
         self.video, self.video_every = bool(video), int(video_every)
         self.render_failed = False
 
+    def start(self, trainer) -> None:
+        rule = trainer.cfg.eval.get("success", "last")
+        if rule != "last" and not trainer.parts.info.has_success:
+            raise ConfigError(
+                f"eval.success={rule} needs an env with a success signal; {trainer.parts.info.name!r} has none"
+            )
+
     def __call__(self, trainer, step: int, previous: int) -> None:
         if step < trainer.budget and not trainer.algorithm.finished and due(step, previous, self.every):
             video = self.video and due(step, previous, self.video_every)
@@ -130,9 +137,9 @@ class Evaluate(Hook):
         result = evaluate(
             parts.eval_env,
             trainer.algorithm.eval_policy,
-            max_steps=info.max_steps,
             seed=trainer.cfg.eval.seed,
             keep_observations=(video or trajectory) and info.state is not None,
+            **eval_options(trainer.cfg.eval, info),
         )
         values = {
             "eval/return_mean": result.return_mean,

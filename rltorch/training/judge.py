@@ -1,6 +1,7 @@
 """Judging a trained run on start states (or goals) that neither its training nor its stopping rule
 saw: the newest checkpoint's (or ``best.pt``'s) greedy policy, ``episodes`` episodes of a fresh
-evaluation env (the run's ``env`` with its ``eval.env_kwargs``) seeded with ``seed`` (50,000 by
+evaluation env (the run's ``env`` with its ``eval.env_kwargs``, ``eval.max_steps`` and success
+rule ``eval.success``) seeded with ``seed`` (50,000 by
 default, as the benchmarks' judges; training seeds its copies from ``seed`` + env steps and the
 stopping evaluations use ``eval.seed``)."""
 
@@ -10,7 +11,7 @@ from pathlib import Path
 
 from rltorch.envs.build import build_env
 from rltorch.errors import ConfigError
-from rltorch.training.evaluation import evaluate
+from rltorch.training.evaluation import eval_options, evaluate
 from rltorch.training.state import load_run
 
 JUDGE_SEED = 50_000
@@ -31,9 +32,12 @@ def judge_policy(cfg, parts, *, episodes: int = 100, seed: int = JUDGE_SEED) -> 
         discrete=parts.info.discrete,
         algorithm=cfg.algo.name,
         kwargs_override=dict(cfg.eval.get("env_kwargs") or {}),
+        max_steps=cfg.eval.get("max_steps"),
     )
     try:
-        result = evaluate(env, parts.algorithm.eval_policy, max_steps=parts.info.max_steps, seed=int(seed))
+        result = evaluate(
+            env, parts.algorithm.eval_policy, seed=int(seed), **eval_options(cfg.eval, parts.info)
+        )
     finally:
         env.close()
     return {"env": cfg.env.name, "seed": int(seed), **result.as_dict(), "success_rate": result.success_rate}

@@ -33,6 +33,7 @@ def build_parts(cfg, *, env_seed: int) -> Parts:
         num_envs=cfg.eval.episodes,
         seed=cfg.eval.seed,
         kwargs_override=dict(cfg.eval.get("env_kwargs") or {}),
+        max_steps=cfg.eval.get("max_steps"),
         **kind,
     )
     algorithm = cls(cfg, info)
