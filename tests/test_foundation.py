@@ -86,6 +86,27 @@ def test_fuzzy_partition_interpolates_linearly():
     assert theta.shape == (15,)
 
 
+def test_fuzzy_core_power_packs_the_cores_near_the_middle_and_stays_a_partition():
+    fuzzy = FuzzyGrid([-2.0, 0.0], [2.0, 2.0], [5, 3], core_power=[2.0, 1.0])
+    # u = -1, -0.5, 0, 0.5, 1 -> c = 2 sign(u) u^2 = -2, -0.5, 0, 0.5, 2
+    assert fuzzy.cores_0.tolist() == [-2.0, -0.5, 0.0, 0.5, 2.0]
+    cores = torch.cartesian_prod(fuzzy.cores_0, fuzzy.cores_1)
+    assert (fuzzy(cores) == torch.eye(15)).all()
+    x = torch.rand(200, 2) * torch.tensor([4.0, 2.0]) - torch.tensor([2.0, 0.0])
+    phi = fuzzy(x)
+    assert (phi >= 0).all()
+    torch.testing.assert_close(phi.sum(-1), torch.ones(200))
+    plane = cores @ torch.tensor([2.0, -1.0]) + 0.5  # piecewise-linear hats reproduce a plane exactly
+    torch.testing.assert_close(phi @ plane, x @ torch.tensor([2.0, -1.0]) + 0.5, atol=1e-5, rtol=0)
+    # between the cores at 0 and 0.5 the memberships of dimension 0 are 0.6 / 0.4 at x = 0.2
+    row = fuzzy(torch.tensor([[0.2, 0.0]]))[0].reshape(5, 3)[:, 0]
+    torch.testing.assert_close(row, torch.tensor([0.0, 0.0, 0.6, 0.4, 0.0]))
+    even = FuzzyGrid([0.0, 0.0], [1.0, 2.0], [3, 5])
+    assert (FuzzyGrid([0.0, 0.0], [1.0, 2.0], [3, 5], core_power=1.0)(x) == even(x)).all()
+    with pytest.raises(ConfigError, match="core_power must be a number > 0"):
+        FuzzyGrid([0.0, 0.0], [1.0, 1.0], 3, core_power=[2.0, 0.0])
+
+
 def test_rbf_grid_peaks_and_wraps_periodic_dimensions():
     rbf = RBFGrid([-math.pi, -8.0], [math.pi, 8.0], [8, 5], periodic=[0])
     phi = rbf(rbf.centers)

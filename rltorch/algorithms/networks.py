@@ -306,7 +306,14 @@ def _rbf(cfg, space):
 
 def _fuzzy(cfg, space):
     def make(low, high, periodic):
-        return FuzzyGrid(low, high, _per_dim(cfg.num_points, low.numel(), "num_points"))
+        powers = [float(v) for v in cfg.get("core_power", [1.0])]
+        if len(powers) == 1:
+            powers = powers * low.numel()
+        if len(powers) != low.numel():
+            raise ConfigError(
+                f"approximator.core_power needs 1 or {low.numel()} entries (one per input dimension), got {powers}"
+            )
+        return FuzzyGrid(low, high, _per_dim(cfg.num_points, low.numel(), "num_points"), powers)
 
     return _grid_features(make, space, cfg)
 

@@ -116,24 +116,45 @@ class IdentityFeatures(FeatureMap):
 class FuzzyGrid(FeatureMap):
     """Triangular fuzzy partition on a grid (deck 000 slide 38).
 
-    Per dimension d the membership of core c_k is the hat max(0, 1 - |x_d - c_k| / spacing_d);
-    phi_i(x) is the product over dimensions, so sum_i phi_i(x) = 1 and phi is already normalized.
-    Inputs outside [low, high] are clamped to the border cores.
+    Per dimension d the membership of core c_k is the hat that is 1 at c_k and falls linearly to 0
+    at its neighbours c_{k-1} and c_{k+1}; phi_i(x) is the product over dimensions, so
+    sum_i phi_i(x) = 1 and phi is already normalized. Inputs outside [low, high] are clamped to the
+    border cores. ``core_power`` p_d spaces dimension d's cores as c = mid + half sign(u) |u|^p
+    over u evenly spaced in [-1, 1]: p = 1 is the even grid, p > 1 packs the cores around the
+    box's middle (an upright pendulum's theta = 0) and spreads them toward its borders.
     """
 
-    def __init__(self, low, high, num_points: int | Sequence[int] = 5):
+    def __init__(self, low, high, num_points: int | Sequence[int] = 5, core_power=1.0):
         super().__init__()
         low, high = _grid_bounds(low, high)
         self.in_dim = low.numel()
         counts = _per_dim_counts(num_points, self.in_dim, "num_points", 2)
+        powers = (
+            [float(core_power)] * self.in_dim if isinstance(core_power, int | float) else list(core_power)
+        )
+        if len(powers) != self.in_dim or not all(math.isfinite(p) and p > 0 for p in map(float, powers)):
+            raise ConfigError(
+                f"core_power must be a number > 0 or {self.in_dim} such numbers, got {core_power!r}"
+            )
         self.register_buffer("low", low)
         self.register_buffer("high", high)
         self.register_buffer("spacing", (high - low) / (torch.tensor(counts) - 1))
-        for d, count in enumerate(counts):
-            self.register_buffer(
-                f"cores_{d}", low[d] + self.spacing[d] * torch.arange(count), persistent=False
-            )
+        mid, half = (high + low) / 2, (high - low) / 2
+        for d, (count, power) in enumerate(zip(counts, powers, strict=True)):
+            if float(power) == 1.0:  # the even grid: one hat width, the spacing
+                cores = low[d] + self.spacing[d] * torch.arange(count)
+                self.register_buffer(f"cores_{d}", cores, persistent=False)
+                continue
+            u = torch.linspace(-1.0, 1.0, count, dtype=low.dtype)
+            cores = mid[d] + half[d] * u.sign() * u.abs() ** float(power)
+            cores[0], cores[-1] = low[d], high[d]
+            gaps = cores[1:] - cores[:-1]
+            self.register_buffer(f"cores_{d}", cores, persistent=False)
+            # the widths of each core's hat below and above it (a border core's outer one is never used)
+            self.register_buffer(f"below_{d}", torch.cat([gaps[:1], gaps]), persistent=False)
+            self.register_buffer(f"above_{d}", torch.cat([gaps, gaps[-1:]]), persistent=False)
         self.counts = counts
+        self.core_power = [float(p) for p in powers]
         self.num_features = math.prod(counts)
 
     @property
@@ -146,7 +167,12 @@ class FuzzyGrid(FeatureMap):
         membership = None
         for d in range(len(self.counts)):
             cores = getattr(self, f"cores_{d}")
-            hats = (1 - (x[..., d : d + 1] - cores).abs() / self.spacing[d]).clamp_min(0)
+            offset = x[..., d : d + 1] - cores
+            if self.core_power[d] == 1.0:
+                width = self.spacing[d]
+            else:
+                width = torch.where(offset < 0, getattr(self, f"below_{d}"), getattr(self, f"above_{d}"))
+            hats = (1 - offset.abs() / width).clamp_min(0)
             membership = (
                 hats if membership is None else (membership.unsqueeze(-1) * hats.unsqueeze(-2)).flatten(-2)
             )

@@ -152,6 +152,9 @@ class FuzzyConfig(GridConfig):
 
     name: str = "fuzzy"
     num_points: list[int] = setting(range=AT_LEAST_2, factory=lambda: [15, 15])  # cores per state dimension
+    core_power: list[float] = setting(
+        range=POSITIVE, factory=lambda: [1.0]
+    )  # per dimension (or one for all): cores at mid + half sign(u) |u|^p, u even in [-1, 1]; 1 = even grid, > 1 packs them near the box's middle
 
 
 @dataclass
