@@ -69,3 +69,15 @@ def test_eval_max_steps_sets_the_evaluation_env_only():
     parts = build_parts(cfg, env_seed=0)
     assert parts.eval_env.base_env.max_steps == 1000
     assert parts.env.base_env.max_steps == 600 and parts.info.max_steps == 600
+
+
+def test_the_dc_motor_success_set_can_be_made_stricter():
+    from rltorch.envs import DCMotorPendulumEnv
+
+    states = torch.tensor([[0.07, 0.0], [0.03, 0.2], [0.03, 0.7], [-0.099, 0.99]])
+    default = DCMotorPendulumEnv(4)._success(states)["is_success"].squeeze(-1)
+    strict = DCMotorPendulumEnv(4, success_tolerance=[0.05, 0.5])._success(states)["is_success"].squeeze(-1)
+    assert default.tolist() == [True, True, True, True]
+    assert strict.tolist() == [False, True, False, False]
+    with pytest.raises(ConfigError, match="success_tolerance must be two finite numbers > 0"):
+        DCMotorPendulumEnv(success_tolerance=[0.0, 1.0])

@@ -288,6 +288,22 @@ def _start_spread(spread, random_start: bool) -> torch.Tensor | None:
     return torch.tensor([float(v) for v in values])
 
 
+def _success_tolerance(tolerance) -> tuple[float, float]:
+    values = list(tolerance) if isinstance(tolerance, Sequence) and not isinstance(tolerance, str) else None
+    if (
+        values is None
+        or len(values) != 2
+        or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < math.inf for v in values
+        )
+    ):
+        raise ConfigError(
+            f"success_tolerance must be two finite numbers > 0 (the |theta| and |thetadot| bounds of "
+            f"is_success), got {tolerance!r}"
+        )
+    return float(values[0]), float(values[1])
+
+
 class DCMotorPendulumEnv(_BatchedPendulum):
     """The DC-motor inverted pendulum of Busoniu's deck 000 (swing-up).
 
@@ -299,7 +315,9 @@ class DCMotorPendulumEnv(_BatchedPendulum):
     ``start_spread`` = (a, b) at (pi + U(-a, a), U(-b, b)) (the swing-up benchmark's starts are
     (0.2, 1)), or with ``random_start`` at theta ~ U[-pi, pi), thetadot ~ U[-2 pi, 2 pi).
     Observation = state. ``is_success``: the swing-up's target set, |theta| < 0.1 rad and
-    |thetadot| < 1 rad/s (``rltorch.planning.fuzzy.dc_motor_swing_up``).
+    |thetadot| < 1 rad/s (``rltorch.planning.fuzzy.dc_motor_swing_up``); ``success_tolerance`` =
+    (a, b) gives another one, |theta| < a and |thetadot| < b (a stricter set for choosing a policy
+    leaves it a margin on the judge's).
     """
 
     m = 0.055
@@ -327,6 +345,7 @@ class DCMotorPendulumEnv(_BatchedPendulum):
         substeps: int = 1,
         random_start: bool = False,
         start_spread: Sequence[float] | None = None,
+        success_tolerance: Sequence[float] | None = None,
         dtype=torch.float32,
         device="cpu",
         seed: int | None = None,
@@ -340,6 +359,8 @@ class DCMotorPendulumEnv(_BatchedPendulum):
             raise ConfigError(f"random_start must be True or False, got {random_start!r}")
         self.random_start = random_start
         self.start_spread = _start_spread(start_spread, random_start)
+        if success_tolerance is not None:
+            self.success_tolerance = _success_tolerance(success_tolerance)
         super().__init__(batch_size, max_steps=max_steps, dtype=dtype, device=device, seed=seed)
 
     def _observation_box(self):
