@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 
 from rltorch.training import compose_config, train
-from rltorch.training.evaluation import evaluate
+from rltorch.training.evaluation import eval_options, evaluate
 from rltorch.training.parts import build_parts
 
 PRESET = ["experiment=dc_motor_actor_critic", "logger=quiet", "train.num_threads=1"]
@@ -27,6 +27,9 @@ def test_preset_composes():
     assert cfg.actor.name == "fuzzy" and cfg.approximator.name == "fuzzy"
     assert cfg.env.kwargs.random_start is True
     assert cfg.eval.keep_best and list(cfg.eval.env_kwargs.start_spread) == [0.2, 1.0]
+    # the kept policy is chosen by the judge's rule: inside the target set from 3 s to the end of 5 s
+    assert (cfg.eval.max_steps, cfg.eval.success, cfg.eval.success_from) == (1000, "held", 600)
+    assert cfg.algo.actor_odd
 
 
 @pytest.mark.slow
@@ -34,7 +37,7 @@ def test_short_run_beats_zero_policy(tmp_path):
     cfg = compose_config([*PRESET, *SHORT])
     parts = build_parts(cfg, env_seed=int(cfg.seed))
     zero = evaluate(
-        parts.eval_env, parts.algorithm.eval_policy, max_steps=parts.info.max_steps, seed=cfg.eval.seed
+        parts.eval_env, parts.algorithm.eval_policy, seed=cfg.eval.seed, **eval_options(cfg.eval, parts.info)
     ).return_mean
     summary = train(cfg, tmp_path / "run")
     learned = summary["eval"]["return_mean"]
