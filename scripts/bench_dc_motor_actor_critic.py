@@ -4,20 +4,23 @@
     python scripts/bench_dc_motor_actor_critic.py --quick          # 1 seed, a quarter of the steps, 20 starts
     python scripts/bench_dc_motor_actor_critic.py --compare-rules  # also the deck's Delta-weighted actor rule
     python scripts/bench_dc_motor_actor_critic.py --seeds 0 1 2 algo.gamma=0.99   # extra Hydra overrides
+    python scripts/bench_dc_motor_actor_critic.py --seeds 10 11 --start-seed 777  # tuning: other judged starts
 
 For each seed, ``experiment=dc_motor_actor_critic`` is trained with that seed (``logger=quiet``,
 in a temporary directory; extra overrides come after). Reported per seed, from the training
 summary: env steps, the seconds of simulated interaction (env steps x Ts = 5 ms, summed over the
 copies), the training wall time (evaluation excluded), the final evaluation return and, under
-``eval.keep_best`` (the preset), the env step of the kept policy: the evaluation (16 starts near
-hanging down from the eval env's own generator, seed ``eval.seed``) with the highest share
-upright at 3 s, then the highest return. The judged policy is that kept one (else the final
-one). Then the swing-up success of the learned mean policy h(x) (the actor, no exploration), judged
-by ``rltorch.planning.fuzzy.dc_motor_swing_up``: over 100 starts near hanging down
+``eval.keep_best`` (the preset), the env step of the kept policy: the evaluation (the preset: 64
+starts near hanging down from the eval env's own generator, seed ``eval.seed``, 5 s each) with
+the highest share held in the target set from 3 s to the end (``eval.success=held``), then the
+highest return. The judged policy is that kept one (else the final one). Then the swing-up
+success of the learned mean policy h(x) (the actor, no exploration), judged by
+``rltorch.planning.fuzzy.dc_motor_swing_up``: over 100 starts near hanging down
 (``dc_motor_starts``: theta within 0.2 rad of pi, |thetadot| <= 1 rad/s, generator seed
-``DC_MOTOR_START_SEED`` = 4242, which training and evaluation never use), the fraction that
-reach |theta| < 0.1 rad and |thetadot| < 1 rad/s by 3 s and stay there to the end of a 5 s
-episode; also the slowest settle time and the median |theta| over the last second.
+``DC_MOTOR_START_SEED`` = 4242, which training and evaluation never use; ``--start-seed``
+another, for tuning), the fraction that reach |theta| < 0.1 rad and |thetadot| < 1 rad/s by 3 s
+and stay there to the end of a 5 s episode; also the slowest settle time, the median |theta| over
+the last second and the final policy's success. The goal: >= 99 % in every seed.
 
 Writes the tables to results/bench_dc_motor_actor_critic.md.
 """
