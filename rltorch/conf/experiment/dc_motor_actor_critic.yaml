@@ -2,21 +2,22 @@
 # Deck 000's Gaussian-exploration actor-critic (CACLA's actor rule) swinging up the DC-motor
 # pendulum (Ts = 5 ms, |u| <= 3 V, gamma 0.98): 15 x 15 fuzzy (triangular) actor h(x) and critic
 # V(x) over theta in [-pi, pi] and thetadot in [-20, 20] rad/s (the swing-up stays within it; the
-# env's +-15 pi box put 6.7 rad/s between cores), the theta cores packed about upright
-# (core_power 1.5: 0, +-0.17, +-0.48, ... rad, where the even grid's 0.45 rad gap let a clipped
-# 3 V core give at most 6.7 V/rad against gravity's 4.0 V/rad), the actor odd (h(-x) = -h(x), so
-# h(0) = 0: no bias to hold the pendulum off upright), 256 copies from random starts,
-# TD(lambda = 0.95) over 4 steps per copy per update, Adam 0.1, sigma 0.5 -> 0.05 of the
-# half-range linearly over the 4M env steps. The online learner does not settle (its final mean
-# policy swings up in 1 of the 10 tuning seeds, 0 % in the others), so the run evaluates every 102,400
-# steps on 64 starts near hanging down (eval.env_kwargs, the eval env's own generator) for 5 s
-# (eval.max_steps 1000) and keeps the policy with the most starts inside the target set
-# (|theta| < 0.1 rad, |thetadot| < 1 rad/s) from 3 s to the end (eval.success: held,
-# eval.success_from 600: the judge's rule), then the best return (eval.keep_best:
-# checkpoints/best.pt). Tuned on seeds 10-19 (scripts/bench_dc_motor_actor_critic.py --seeds 10
-# ... 19 --start-seed 777: the kept policy on 100 starts from generator 777): 100 % in 9 seeds,
-# 0 % in seed 18 (held still at 0.37 rad); the frozen preset on seeds 100-109 (the benchmark's
-# 100 starts, seed 4242): see docs/actor-critic-demos.md.
+# env's +-15 pi box put 6.7 rad/s between cores), the cores packed about upright (core_power 1.5
+# on both: theta at 0, +-0.17, +-0.48, ... rad, where the even grid's 0.45 rad gap let a clipped
+# 3 V core give at most 6.7 V/rad against gravity's 4.0 V/rad; thetadot at 0, +-1.08, +-3.05, ...
+# rad/s, so the core next to upright no longer mixes holding with braking an arrival), the actor
+# odd (h(-x) = -h(x), so h(0) = 0: no bias to hold the pendulum off upright), 256 copies from
+# random starts, TD(lambda = 0.95) over 4 steps per copy per update, Adam 0.1, sigma 0.5 -> 0.05
+# of the half-range linearly over the 4M env steps. The online learner does not settle (its final
+# mean policy swings up in 4 of the 10 tuning seeds), so the run evaluates every 102,400 steps on 64 starts near
+# hanging down (eval.env_kwargs, the eval env's own generator) for 5 s (eval.max_steps 1000) and
+# keeps the policy with the most starts inside the target set (|theta| < 0.1 rad, |thetadot| < 1
+# rad/s) from 3 s to the end (eval.success: held, eval.success_from 600: the judge's rule), then
+# the best return (eval.keep_best: checkpoints/best.pt). Tuned on seeds 10-19, judged on 100 starts
+# from generator 777 (scripts/bench_dc_motor_actor_critic.py --start-seed 777); the first frozen
+# form (thetadot cores even) gave 100 % in 9 of 10 of seeds 100-109 (0 % in seed 101); this one:
+# 100 % in 10 of 10 tuning seeds; on seeds 200-209 (the benchmark's 100 starts, seed 4242): see
+# docs/actor-critic-demos.md.
 defaults:
   - override /env: dc_motor_pendulum
   - override /algo: cacla
@@ -31,12 +32,12 @@ env:
     random_start: true
 actor:
   num_points: [15, 15]
-  core_power: [1.5, 1.0]
+  core_power: [1.5, 1.5]
   state_low: [-3.141592653589793, -20.0]
   state_high: [3.141592653589793, 20.0]
 approximator:
   num_points: [15, 15]
-  core_power: [1.5, 1.0]
+  core_power: [1.5, 1.5]
   state_low: [-3.141592653589793, -20.0]
   state_high: [3.141592653589793, 20.0]
 algo:
