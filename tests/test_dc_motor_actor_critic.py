@@ -12,10 +12,10 @@ from rltorch.training.evaluation import eval_options, evaluate
 from rltorch.training.parts import build_parts
 
 PRESET = ["experiment=dc_motor_actor_critic", "logger=quiet", "train.num_threads=1"]
-# Measured (seeds 0 / 1 / 2, 1M env steps, 10.8-12.8 s of training each on one thread; the preset's
+# Measured (seeds 0 / 1 / 2, 1M env steps, 12.8-14.6 s of training each on one thread; the preset's
 # evaluation: 64 starts near hanging down, eval.env_kwargs, 5 s each): the zero policy returns
-# -48,816; the learned mean policy -8,308 / -6,481 / -7,066 (held inside from 3 s: 100 / 80 / 0 % of
-# the starts). The bound asks seed 0 for less than 40 % of the zero policy's cost.
+# -48,816; the learned mean policy -8,645 / -7,689 / -8,175 (not yet held inside from 3 s: 0 / 0 /
+# 0 % of the starts). The bound asks seed 0 for less than 40 % of the zero policy's cost.
 ZERO_FRACTION = 0.4
 SHORT = ["train.total_steps=1000000", "eval.every=0", "checkpoint.every=0", "seed=0"]
 

@@ -16,8 +16,8 @@
 # the best return (eval.keep_best: checkpoints/best.pt). Tuned on seeds 10-19, judged on 100 starts
 # from generator 777 (scripts/bench_dc_motor_actor_critic.py --start-seed 777); the first frozen
 # form (thetadot cores even) gave 100 % in 9 of 10 of seeds 100-109 (0 % in seed 101); this one:
-# 100 % in 10 of 10 tuning seeds; on seeds 200-209 (the benchmark's 100 starts, seed 4242): see
-# docs/actor-critic-demos.md.
+# 100 % in 10 of 10 tuning seeds, and on seeds 200-209 (run once after the freeze, the benchmark's
+# 100 starts, seed 4242) 100 % in 9 of 10, 0 % in seed 202 (docs/actor-critic-demos.md).
 defaults:
   - override /env: dc_motor_pendulum
   - override /algo: cacla
