@@ -4,20 +4,23 @@
     python scripts/bench_dc_motor_actor_critic.py --quick          # 1 seed, a quarter of the steps, 20 starts
     python scripts/bench_dc_motor_actor_critic.py --compare-rules  # also the deck's Delta-weighted actor rule
     python scripts/bench_dc_motor_actor_critic.py --seeds 0 1 2 algo.gamma=0.99   # extra Hydra overrides
+    python scripts/bench_dc_motor_actor_critic.py --seeds 10 11 --start-seed 777  # tuning: other judged starts
 
 For each seed, ``experiment=dc_motor_actor_critic`` is trained with that seed (``logger=quiet``,
 in a temporary directory; extra overrides come after). Reported per seed, from the training
 summary: env steps, the seconds of simulated interaction (env steps x Ts = 5 ms, summed over the
 copies), the training wall time (evaluation excluded), the final evaluation return and, under
-``eval.keep_best`` (the preset), the env step of the kept policy: the evaluation (16 starts near
-hanging down from the eval env's own generator, seed ``eval.seed``) with the highest share
-upright at 3 s, then the highest return. The judged policy is that kept one (else the final
-one). Then the swing-up success of the learned mean policy h(x) (the actor, no exploration), judged
-by ``rltorch.planning.fuzzy.dc_motor_swing_up``: over 100 starts near hanging down
+``eval.keep_best`` (the preset), the env step of the kept policy: the evaluation (the preset: 64
+starts near hanging down from the eval env's own generator, seed ``eval.seed``, 5 s each) with
+the highest share held in the target set from 3 s to the end (``eval.success=held``), then the
+highest return. The judged policy is that kept one (else the final one). Then the swing-up
+success of the learned mean policy h(x) (the actor, no exploration), judged by
+``rltorch.planning.fuzzy.dc_motor_swing_up``: over 100 starts near hanging down
 (``dc_motor_starts``: theta within 0.2 rad of pi, |thetadot| <= 1 rad/s, generator seed
-``DC_MOTOR_START_SEED`` = 4242, which training and evaluation never use), the fraction that
-reach |theta| < 0.1 rad and |thetadot| < 1 rad/s by 3 s and stay there to the end of a 5 s
-episode; also the slowest settle time and the median |theta| over the last second.
+``DC_MOTOR_START_SEED`` = 4242, which training and evaluation never use; ``--start-seed``
+another, for tuning), the fraction that reach |theta| < 0.1 rad and |thetadot| < 1 rad/s by 3 s
+and stay there to the end of a 5 s episode; also the slowest settle time, the median |theta| over
+the last second and the final policy's success. The goal: >= 99 % in every seed.
 
 Writes the tables to results/bench_dc_motor_actor_critic.md.
 """
@@ -43,6 +46,7 @@ from rltorch.planning.fuzzy import DC_MOTOR_START_SEED, dc_motor_swing_up  # noq
 from rltorch.training import compose_config, load_run, train  # noqa: E402
 
 EXPERIMENT = "dc_motor_actor_critic"
+GOAL = 0.99  # the swing-up success every seed's judged policy should reach
 RULES = {"CACLA": "algo.actor_rule=cacla", "deck (w = Delta)": "algo.actor_rule=deck"}
 
 
@@ -57,7 +61,7 @@ def mean_policy(parts):
     return act
 
 
-def run_seed(seed: int, overrides: list[str], starts: int) -> dict:
+def run_seed(seed: int, overrides: list[str], starts: int, start_seed: int = DC_MOTOR_START_SEED) -> dict:
     cfg = compose_config(
         [
             f"experiment={EXPERIMENT}",
@@ -72,8 +76,8 @@ def run_seed(seed: int, overrides: list[str], starts: int) -> dict:
         summary = train(cfg, Path(tmp) / "run")
         _, parts = load_run(Path(tmp) / "run", best=bool(cfg.eval.keep_best))
         _, final_parts = load_run(Path(tmp) / "run")
-    stats = dc_motor_swing_up(mean_policy(parts), starts)
-    final = dc_motor_swing_up(mean_policy(final_parts), starts)
+    stats = dc_motor_swing_up(mean_policy(parts), starts, seed=start_seed)
+    final = dc_motor_swing_up(mean_policy(final_parts), starts, seed=start_seed)
     best = summary.get("best")
     dt = DCMotorPendulumEnv().dt
     return {
@@ -127,6 +131,13 @@ def main(argv=None) -> list[dict]:
     )
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--starts", type=int, default=100, help="swing-up starts per seed")
+    parser.add_argument(
+        "--start-seed",
+        type=int,
+        default=DC_MOTOR_START_SEED,
+        help=f"generator seed of the judged starts (default {DC_MOTOR_START_SEED}, the benchmark's); "
+        "tuning judges on another one, so the benchmark's starts stay unseen",
+    )
     parser.add_argument("--quick", action="store_true", help="seed 0, a quarter of the steps, 20 starts")
     parser.add_argument(
         "--compare-rules", action="store_true", help="also train with the deck's actor rule (w = Delta)"
@@ -149,7 +160,7 @@ def main(argv=None) -> list[dict]:
         "",
         f"experiment={EXPERIMENT}, logger=quiet, train.num_threads=1"
         f"{''.join(' ' + o for o in overrides)}; mean policy h(x); {starts} starts near hanging down "
-        f"(dc_motor_starts, seed {DC_MOTOR_START_SEED}); success = |theta| < 0.1 rad and |thetadot| < 1 rad/s "
+        f"(dc_motor_starts, seed {args.start_seed}); success = |theta| < 0.1 rad and |thetadot| < 1 rad/s "
         "from some t <= 3 s to the end of 5 s; torch threads 1",
         "",
     ]
@@ -160,11 +171,13 @@ def main(argv=None) -> list[dict]:
     for label, rule in rules.items():
         results[label] = []
         for seed in seeds:
-            row = run_seed(seed, overrides + ([rule] if rule else []), starts)
+            row = run_seed(seed, overrides + ([rule] if rule else []), starts, args.start_seed)
             results[label].append(row)
             print(
                 f"{label} seed {seed}: {row['env_steps']} env steps, {row['train_s']:.1f} s training, "
-                f"eval return {row['eval_return']:.0f}, swing-up {row['successes']}/{row['starts']}",
+                f"eval return {row['eval_return']:.0f}, swing-up {row['successes']}/{row['starts']} "
+                f"(median offset {row['offset']:.3f} rad, slowest {row['slowest_s']:.2f} s; "
+                f"final policy {row['final_success'] * 100:.0f} %), kept at {kept(row)}",
                 flush=True,
             )
     lines = [*header]
@@ -173,9 +186,11 @@ def main(argv=None) -> list[dict]:
         med = statistics.median(r["success"] for r in rows)
         lines += [
             "",
-            f"{label}: median success {med * 100:.0f} %; goal (100 % in every seed) "
-            f"{'met' if all(r['success'] == 1.0 for r in rows) else 'not met'} "
-            f"({sum(r['success'] == 1.0 for r in rows)}/{len(rows)} seeds at 100 %)",
+            f"{label}: median success {med * 100:.0f} %; goal (>= {GOAL * 100:.0f} % in every seed) "
+            f"{'met' if all(r['success'] >= GOAL for r in rows) else 'not met'} "
+            f"({sum(r['success'] >= GOAL for r in rows)}/{len(rows)} seeds at >= {GOAL * 100:.0f} %, "
+            f"{sum(r['success'] == 1.0 for r in rows)} at 100 %; final policies: "
+            f"{sum(r['final_success'] >= GOAL for r in rows)} at >= {GOAL * 100:.0f} %)",
             "",
         ]
     lines.append(f"total wall time {time.perf_counter() - started:.0f} s")

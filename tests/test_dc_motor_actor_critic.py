@@ -8,14 +8,14 @@ from __future__ import annotations
 import pytest
 
 from rltorch.training import compose_config, train
-from rltorch.training.evaluation import evaluate
+from rltorch.training.evaluation import eval_options, evaluate
 from rltorch.training.parts import build_parts
 
 PRESET = ["experiment=dc_motor_actor_critic", "logger=quiet", "train.num_threads=1"]
-# Measured (seeds 0 / 1 / 2, 1M env steps, 10-11 s each on one thread; the preset's evaluation starts
-# near hanging down, eval.env_kwargs): the zero policy returns -29,069 on the 16 evaluation starts; the
-# learned mean policy -8,670 / -21,376 / -10,261 (not yet upright at 3 s: success 0 / 0 / 0). The bound
-# asks seed 0 for less than 40 % of the zero policy's cost.
+# Measured (seeds 0 / 1 / 2, 1M env steps, 12.8-14.6 s of training each on one thread; the preset's
+# evaluation: 64 starts near hanging down, eval.env_kwargs, 5 s each): the zero policy returns
+# -48,816; the learned mean policy -8,645 / -7,689 / -8,175 (not yet held inside from 3 s: 0 / 0 /
+# 0 % of the starts). The bound asks seed 0 for less than 40 % of the zero policy's cost.
 ZERO_FRACTION = 0.4
 SHORT = ["train.total_steps=1000000", "eval.every=0", "checkpoint.every=0", "seed=0"]
 
@@ -27,6 +27,9 @@ def test_preset_composes():
     assert cfg.actor.name == "fuzzy" and cfg.approximator.name == "fuzzy"
     assert cfg.env.kwargs.random_start is True
     assert cfg.eval.keep_best and list(cfg.eval.env_kwargs.start_spread) == [0.2, 1.0]
+    # the kept policy is chosen by the judge's rule: inside the target set from 3 s to the end of 5 s
+    assert (cfg.eval.max_steps, cfg.eval.success, cfg.eval.success_from) == (1000, "held", 600)
+    assert cfg.algo.actor_odd
 
 
 @pytest.mark.slow
@@ -34,7 +37,7 @@ def test_short_run_beats_zero_policy(tmp_path):
     cfg = compose_config([*PRESET, *SHORT])
     parts = build_parts(cfg, env_seed=int(cfg.seed))
     zero = evaluate(
-        parts.eval_env, parts.algorithm.eval_policy, max_steps=parts.info.max_steps, seed=cfg.eval.seed
+        parts.eval_env, parts.algorithm.eval_policy, seed=cfg.eval.seed, **eval_options(cfg.eval, parts.info)
     ).return_mean
     summary = train(cfg, tmp_path / "run")
     learned = summary["eval"]["return_mean"]
