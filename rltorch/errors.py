@@ -88,3 +88,11 @@ def check_number(value, name: str, *, low: float | None = None, strict: bool = F
     if low is not None and (value <= low if strict else value < low):
         raise ConfigError(f"{name} must be {'>' if strict else '>='} {low}, got {value!r}")
     return float(value)
+
+
+def check_integer(value, name: str, *, low: int, what: str = "") -> int:
+    """An env parameter that counts something (substeps, pixels): an int (not a bool) >= ``low``;
+    the error reads ``{name} must be an integer >= {low}{what}``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ConfigError(f"{name} must be an integer >= {low}{what}, got {value!r}")
+    return value

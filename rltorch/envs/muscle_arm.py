@@ -23,7 +23,7 @@ from torch import nn
 
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.envs.spec import VIDEO_SIZE, EnvCapabilities, StateSpace
-from rltorch.errors import ConfigError, check_finite_action, check_number
+from rltorch.errors import ConfigError, check_finite_action, check_integer, check_number
 
 __all__ = ["MuscleArmEnv", "MuscleArmObservationToState", "mckibben_force"]
 
@@ -157,9 +157,7 @@ class MuscleArmEnv(BatchedTorchEnv):
         seed: int | None = None,
     ):
         self.dt = check_number(dt, "dt", low=0.0, strict=True)
-        if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
-            raise ConfigError(f"substeps must be an integer >= 1, got {substeps!r}")
-        self.substeps = substeps
+        self.substeps = check_integer(substeps, "substeps", low=1)
         if self.dt / substeps > 0.025:
             raise ConfigError(
                 f"dt / substeps must be <= 0.025 s (RK4 on the stiffest co-contraction diverges above: NaN "
@@ -212,11 +210,11 @@ class MuscleArmEnv(BatchedTorchEnv):
         self.distance_cost = check_number(distance_cost, "distance_cost", low=0.0)
         self.pressure_cost = check_number(pressure_cost, "pressure_cost", low=0.0)
         self.max_speed = check_number(max_speed, "max_speed", low=0.0, strict=True)
-        if render_size is not None and (
-            isinstance(render_size, bool) or not isinstance(render_size, int) or render_size < 8
-        ):
-            raise ConfigError(f"render_size must be an integer >= 8 (pixels) or null, got {render_size!r}")
-        self.render_size = render_size
+        self.render_size = (
+            None
+            if render_size is None
+            else check_integer(render_size, "render_size", low=8, what=" (pixels) or null")
+        )
         self._constants: dict = {}
         super().__init__(device=device, batch_size=_as_batch_size(batch_size))
         self.max_steps = _as_max_steps(max_steps)

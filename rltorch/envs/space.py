@@ -29,7 +29,7 @@ from torch import nn
 from rltorch.envs.batched import BatchedTorchEnv, _as_batch_size, _as_dtype, _as_max_steps
 from rltorch.envs.pendulum import angle_normalize
 from rltorch.envs.spec import VIDEO_SIZE, EnvCapabilities, StateSpace
-from rltorch.errors import ConfigError, check_finite_action, check_number
+from rltorch.errors import ConfigError, check_finite_action, check_integer, check_number
 
 __all__ = ["LAYOUTS", "Layout", "Planet", "SpaceEnv", "SpaceObservationToState", "parse_layout"]
 
@@ -232,9 +232,7 @@ class SpaceEnv(BatchedTorchEnv):
     ):
         self.layout = parse_layout(layout)
         self.dt = check_number(dt, "dt", low=0.0, strict=True)
-        if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
-            raise ConfigError(f"substeps must be an integer >= 1, got {substeps!r}")
-        self.substeps = substeps
+        self.substeps = check_integer(substeps, "substeps", low=1)
         self.max_thrust = check_number(max_thrust, "max_thrust", low=0.0, strict=True)
         self.max_turn = check_number(max_turn, "max_turn", low=0.0, strict=True)
         self.fuel_cost = check_number(fuel_cost, "fuel_cost", low=0.0)
@@ -245,11 +243,11 @@ class SpaceEnv(BatchedTorchEnv):
             None if goal_speed is None else check_number(goal_speed, "goal_speed", low=0.0, strict=True)
         )
         self.max_speed = check_number(max_speed, "max_speed", low=0.0, strict=True)
-        if render_size is not None and (
-            isinstance(render_size, bool) or not isinstance(render_size, int) or render_size < 8
-        ):
-            raise ConfigError(f"render_size must be an integer >= 8 (pixels) or null, got {render_size!r}")
-        self.render_size = render_size
+        self.render_size = (
+            None
+            if render_size is None
+            else check_integer(render_size, "render_size", low=8, what=" (pixels) or null")
+        )
         super().__init__(device=device, batch_size=_as_batch_size(batch_size))
         self.max_steps = _as_max_steps(max_steps)
         self.dtype = _as_dtype(dtype)
