@@ -39,8 +39,14 @@ LIVENESS_S = 1.0  # a wait on a collector worker checks this often that the work
 
 
 class WorkerFailed(Exception):
-    """A collector worker died (killed, crashed, its env raised) or Ray lost it: one line saying
-    which and how. The trainer stops the run with a checkpoint and this line."""
+    """A collector worker died (killed, crashed, its env raised) or Ray lost it, or the env of this
+    process raised while collecting: one line saying which and how. ``at_boundary``: this process's
+    state is at a batch boundary (the batch was collected elsewhere), so the trainer writes the
+    boundary's checkpoint; else it stops with the checkpoints before it."""
+
+    def __init__(self, message: str, *, at_boundary: bool = True):
+        super().__init__(message)
+        self.at_boundary = at_boundary
 
 
 def build_collector(cfg, parts, *, random_frames: int, worker_log: Path | None = None):
@@ -142,7 +148,8 @@ def watched_batches(cfg, collector, worker_log: Path | None = None) -> Iterator[
             failure = worker_failure(cfg, collector, error, worker_log)
             if failure is None:
                 raise
-            raise WorkerFailed(failure) from None
+            # the local collector's copies stopped in the middle of the batch: no boundary to save
+            raise WorkerFailed(failure, at_boundary=cfg.collector.backend != "local") from None
         yield batch
 
 

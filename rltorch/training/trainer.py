@@ -137,9 +137,7 @@ class Trainer:
         except WorkerFailed as failure:
             if self.stop is not None and self.stop.signum is not None:
                 raise self.preempt() from None  # a scheduler's signal to the whole job ended the worker too
-            if (
-                cfg.collector.backend == "local"
-            ):  # this process's copies stopped mid-batch: no boundary to save
+            if not failure.at_boundary:
                 raise ConfigError(
                     f"{failure}, in the batch after env step {counters.env_steps}; stopping, {self.last_good()}"
                 ) from None
