@@ -17,7 +17,7 @@ from rltorch.envs.cleaning_robot import CleaningRobotEnv, cleaning_robot_mdp
 from rltorch.envs.divergence import STATE_VALUES, divergence_mdp, divergence_threshold
 from rltorch.envs.maze import maze_mdp, maze_tile_bounds
 from rltorch.exploration import EpsilonSchedule
-from rltorch.learning.online import OnlineResult, learn_online, online_value_iteration
+from rltorch.learning.online import OnlineResult, OnlineVIResult, learn_online, online_value_iteration
 from rltorch.mdp import FiniteMDP
 from rltorch.planning.dp import PlanningResult, greedy_steps_to_goal, q_iteration, sample_based_q_iteration
 
@@ -167,36 +167,50 @@ def divergence_experiment(
     ``alpha``: standard updates diverge (almost surely, given enough steps) exactly when h is
     above it, and decay to 0 below it. A run counts as diverged when |theta| passes 1e6 within
     ``num_steps``, so just above the threshold, where the growth is slow, the fraction is below 1.
+    All (gamma, h) cells run as one batch of ``runs`` runs each, per update.
     """
-    mdp = divergence_mdp()
-    features = STATE_VALUES.unsqueeze(-1)
+    cells = [(float(gamma), float(h)) for gamma in gammas for h in hs]
+    results = {
+        update: _divergence_batch(cells, alpha, runs, num_steps, update=update, bound=1e6, seed=seed)
+        for update in UPDATES
+    }
     rows = []
-    for gamma in gammas:
-        for h in hs:
-            for update in UPDATES:
-                result = online_value_iteration(
-                    mdp,
-                    features,
-                    gamma=gamma,
-                    alpha=alpha,
-                    num_steps=num_steps,
-                    update=update,
-                    behaviour=_leaving_behaviour(h),
-                    runs=runs,
-                    seed=seed,
+    for index, (gamma, h) in enumerate(cells):
+        for update in UPDATES:
+            result = results[update]
+            runs_of_cell = slice(index * runs, (index + 1) * runs)
+            rows.append(
+                DivergenceRow(
+                    gamma,
+                    h,
+                    divergence_threshold(gamma),
+                    update,
+                    float(result.diverged[runs_of_cell].float().mean()),
+                    float(result.max_abs_theta[runs_of_cell].median()),
+                    divergence_threshold_exact(gamma, alpha),
                 )
-                rows.append(
-                    DivergenceRow(
-                        gamma,
-                        h,
-                        divergence_threshold(gamma),
-                        update,
-                        float(result.diverged.float().mean()),
-                        float(result.max_abs_theta.median()),
-                        divergence_threshold_exact(gamma, alpha),
-                    )
-                )
+            )
     return rows
+
+
+def _divergence_batch(cells, alpha, runs, num_steps, *, update, bound, seed) -> OnlineVIResult:
+    """``runs`` runs of each (gamma, h[, alpha]) cell in one :func:`online_value_iteration` batch."""
+    settings = torch.tensor([(cell[0], cell[1], cell[2] if len(cell) > 2 else alpha) for cell in cells])
+    gamma, h, step_size = settings.repeat_interleave(runs, dim=0).unbind(-1)
+    return online_value_iteration(
+        divergence_mdp(),
+        STATE_VALUES.unsqueeze(-1),
+        gamma=gamma,
+        alpha=step_size,
+        num_steps=num_steps,
+        update=update,
+        behaviour=torch.stack([_leaving_behaviour(float(cell[1])) for cell in cells]).repeat_interleave(
+            runs, 0
+        ),
+        runs=runs * len(cells),
+        bound=bound,
+        seed=seed,
+    )
 
 
 def divergence_growth_rate(
@@ -207,25 +221,26 @@ def divergence_growth_rate(
     The sign tells growth (> 0) from decay (< 0) long before |theta| reaches a divergence bound,
     which is what distinguishes h just above :func:`divergence_threshold_exact` from h just below.
     """
-    result = online_value_iteration(
-        divergence_mdp(),
-        STATE_VALUES.unsqueeze(-1),
-        gamma=gamma,
-        alpha=alpha,
-        num_steps=num_steps,
-        update="standard",
-        behaviour=_leaving_behaviour(h),
-        runs=runs,
-        bound=1e30,
-        seed=seed,
-    )
-    theta = result.theta.squeeze(-1).double()
-    return {
-        "measured": float(theta.log().mean()) / num_steps,
-        "exact": divergence_growth_rate_exact(gamma, h, alpha),
-        "grew_fraction": float((theta > 1.0).double().mean()),
-        "hit_bound": float(result.diverged.double().mean()),
-    }
+    return divergence_growth_rates([(gamma, h, alpha)], runs=runs, num_steps=num_steps, seed=seed)[0]
+
+
+def divergence_growth_rates(
+    cells, *, runs: int = 1024, num_steps: int = 2000, seed: int = 0
+) -> list[dict[str, float]]:
+    """:func:`divergence_growth_rate` for each (gamma, h, alpha) of ``cells``, all in one batch."""
+    cells = [tuple(float(v) for v in cell) for cell in cells]
+    result = _divergence_batch(cells, None, runs, num_steps, update="standard", bound=1e30, seed=seed)
+    theta = result.theta.squeeze(-1).double().view(len(cells), runs)
+    hit_bound = result.diverged.double().view(len(cells), runs)
+    return [
+        {
+            "measured": float(theta[i].log().mean()) / num_steps,
+            "exact": divergence_growth_rate_exact(gamma, h, alpha),
+            "grew_fraction": float((theta[i] > 1.0).double().mean()),
+            "hit_bound": float(hit_bound[i].mean()),
+        }
+        for i, (gamma, h, alpha) in enumerate(cells)
+    ]
 
 
 @dataclass

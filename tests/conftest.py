@@ -25,6 +25,13 @@ def _seed_and_threads():
 
 
 def pytest_collection_modifyitems(config, items):
-    """The slow tests first (in file order), then the rest: spread over the workers longest first,
-    the suite does not end waiting on one worker's last learning run."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    """The tests on the local Ray first, then the other slow tests (in file order), then the rest:
+    spread over the workers longest first, the suite does not end waiting on one worker's last
+    learning run, and the Ray tests start in one worker's share (pytest-xdist's worksteal hands each
+    worker a contiguous share), which then starts Ray once, not once per worker."""
+    items.sort(
+        key=lambda item: (
+            "local_ray" not in getattr(item, "fixturenames", ()),
+            item.get_closest_marker("slow") is None,
+        )
+    )

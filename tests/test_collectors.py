@@ -129,11 +129,13 @@ def test_ray_collects_whole_fetch_episodes_and_syncs_weights(local_ray):
 @pytest.mark.subprocess
 @pytest.mark.timeout(300)
 def test_ray_run_trains(local_ray, tmp_path):
-    overrides = ["logger=quiet", "experiment=fetch_reach", "collector.backend=ray", "collector.num_workers=2"]
-    overrides += ["train.total_steps=400", "eval.every=0", "eval.episodes=2", "approximator.hidden=[32]"]
-    overrides += ["actor.hidden=[32]", "checkpoint.every=0"]
+    """A whole run through the app on a Ray actor, the torch pendulum (two actors, with MuJoCo: the
+    Fetch test above; two killed mid-run: tests/test_workers.py)."""
+    overrides = ["logger=quiet", "experiment=smoke", "algo=actor_critic_replay", "collector.backend=ray"]
+    overrides += ["collector.num_workers=1", "collector.cpus_per_worker=1", "train.total_steps=512"]
+    overrides += ["eval.every=0", "eval.episodes=2", "checkpoint.every=0"]
     summary = train(compose_config(overrides), tmp_path / "run")
-    assert summary["env_steps"] == 400 and summary["updates"] > 0
+    assert summary["env_steps"] == 512 and summary["updates"] > 0
 
 
 EXITS_AFTER_SHUTDOWN = """
@@ -153,7 +155,7 @@ def make():
 
 if __name__ == "__main__":
     algorithm = build_algorithm(CFG, env_info(CFG.env, make()))
-    collector = MultiSyncCollector([make, make], algorithm.acting_policy, frames_per_batch=64, total_frames=128)
+    collector = MultiSyncCollector([make], algorithm.acting_policy, frames_per_batch=64, total_frames=128)
     for _ in collector:
         pass
     if sys.argv[1] == "shutdown_collector":
@@ -168,7 +170,9 @@ if __name__ == "__main__":
 @pytest.mark.subprocess
 def test_a_process_ends_after_shutdown_collector(tmp_path):
     """TorchRL's ``shutdown`` leaves the weight-sync schemes to ``__del__``, which at interpreter
-    exit blocks on a queue thread: the process never ends. ``shutdown_collector`` stops them."""
+    exit blocks on a queue thread: the process never ends (with one worker as with several:
+    measured, the same script with ``collector.shutdown()`` still hangs after 40 s).
+    ``shutdown_collector`` stops them. A cold interpreter: the hang is in its exit."""
     import os
     import subprocess
     import sys

@@ -12,12 +12,13 @@ from rltorch.training.evaluation import eval_options, evaluate
 from rltorch.training.parts import build_parts
 
 PRESET = ["experiment=dc_motor_actor_critic", "logger=quiet", "train.num_threads=1"]
-# Measured (seeds 0 / 1 / 2, 1M env steps, 12.8-14.6 s of training each on one thread; the preset's
-# evaluation: 64 starts near hanging down, eval.env_kwargs, 5 s each): the zero policy returns
-# -48,816; the learned mean policy -8,645 / -7,689 / -8,175 (not yet held inside from 3 s: 0 / 0 /
-# 0 % of the starts). The bound asks seed 0 for less than 40 % of the zero policy's cost.
+# Measured (the preset's evaluation: 64 starts near hanging down, eval.env_kwargs, 5 s each; the
+# zero policy returns -48,816): the learned mean policy's cost as a fraction of the zero policy's,
+# seeds 0 / 1 / 2, is 0.11 / 0.22 / 0.17 after 600k env steps (7-8 s of training on one thread;
+# 1M steps: 0.18 / 0.16 / 0.17), and 0.84 / 0.75 / 0.86 after 400k (still swinging up). The bound
+# asks seed 0 for less than 40 % of the zero policy's cost after 600k.
 ZERO_FRACTION = 0.4
-SHORT = ["train.total_steps=1000000", "eval.every=0", "checkpoint.every=0", "seed=0"]
+SHORT = ["train.total_steps=600000", "eval.every=0", "checkpoint.every=0", "seed=0"]
 
 
 def test_preset_composes():

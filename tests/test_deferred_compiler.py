@@ -1,6 +1,8 @@
 """``rltorch.deferred_compiler``: an eager run loads neither ``torch._dynamo`` nor SymPy, and what
 compiles afterwards behaves as it would without the deferral. The process-level checks run in
-fresh interpreters (the state under test is what ``import rltorch`` leaves)."""
+processes of their own forked from the warm script server (:mod:`script_server`, which has
+imported the app and, each check asserts first, left the compiler deferred: the state under test
+is what ``import rltorch`` leaves); the opt-out, decided at import, runs in a fresh interpreter."""
 
 from __future__ import annotations
 
@@ -10,6 +12,7 @@ import sys
 import textwrap
 
 import pytest
+import script_server
 import torch
 
 from rltorch.deferred_compiler import broadcast_ints
@@ -66,6 +69,7 @@ def test_random_shapes_agree_with_torch():
 
 
 def _python(code: str, **env) -> str:
+    """``code`` in a fresh interpreter."""
     result = subprocess.run(
         [sys.executable, "-c", textwrap.dedent(code)],
         capture_output=True,
@@ -77,14 +81,24 @@ def _python(code: str, **env) -> str:
     return result.stdout
 
 
+def _forked(code: str, tmp_path) -> str:
+    """``code`` as a script in a process forked from the warm script server."""
+    script = tmp_path / f"check_{len(list(tmp_path.glob('check_*.py')))}.py"
+    script.write_text(textwrap.dedent(code))
+    result = script_server.run(script, cwd=tmp_path, timeout=240)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result.stdout
+
+
 @pytest.mark.slow
 @pytest.mark.subprocess
 def test_an_eager_run_loads_no_compiler_and_compiling_afterwards_works(tmp_path):
-    out = _python(
+    out = _forked(
         f"""
         import sys
         import rltorch
         from rltorch import deferred_compiler as dc
+        assert not dc.loaded(), "the server loaded torch._dynamo"
         from rltorch.training import compose_config, train
         cfg = compose_config(["experiment=gym_pendulum_mlp", "train.total_steps=1300", "logger=quiet",
                               "eval.episodes=2", "train.num_threads=1"])
@@ -118,15 +132,16 @@ def test_an_eager_run_loads_no_compiler_and_compiling_afterwards_works(tmp_path)
         assert all(wrapper.real is not None for wrapper in disabled)
         opt.zero_grad(); step(td).backward(); opt.step()
         print("ok")
-        """
+        """,
+        tmp_path,
     )
     assert out.strip().endswith("ok")
 
 
 @pytest.mark.slow
 @pytest.mark.subprocess
-def test_a_submodule_import_or_four_threads_load_one_dynamo_and_the_opt_out_loads_it_at_once():
-    out = _python(
+def test_a_submodule_import_or_four_threads_load_one_dynamo_and_the_opt_out_loads_it_at_once(tmp_path):
+    out = _forked(
         """
         import sys
         import rltorch, tensordict, torchrl.envs
@@ -137,10 +152,11 @@ def test_a_submodule_import_or_four_threads_load_one_dynamo_and_the_opt_out_load
         assert dc.loaded() and config is torch._dynamo.config is sys.modules["torch._dynamo.config"]
         assert config.__spec__.name == "torch._dynamo.config"
         print("ok")
-        """
+        """,
+        tmp_path,
     )
     assert out.strip() == "ok"
-    out = _python(
+    out = _forked(
         """
         import sys, threading
         import rltorch, tensordict, torch
@@ -159,7 +175,8 @@ def test_a_submodule_import_or_four_threads_load_one_dynamo_and_the_opt_out_load
         assert not errors and len(seen) == 4, errors
         assert all(c is sys.modules["torch._dynamo.config"] for c in seen) and dc.loaded()
         print("ok")
-        """
+        """,
+        tmp_path,
     )
     assert out.strip() == "ok"
     out = _python(

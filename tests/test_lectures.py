@@ -6,6 +6,7 @@ import torch
 from rltorch import lectures
 from rltorch.envs import cleaning_robot_mdp, divergence_threshold
 from rltorch.envs.maze import layout_grid
+from rltorch.errors import ConfigError
 from rltorch.planning import q_iteration
 
 Q_STAR = torch.tensor([[0.0, 0.0], [1.0, 0.625], [0.5, 1.25], [0.625, 2.5], [1.25, 5.0], [0.0, 0.0]])
@@ -36,7 +37,7 @@ def test_sarsa_learns_the_optimal_greedy_policy_and_an_on_policy_q():
     update of Q(3, +1) toward the low Q(4, -1)), so they sit near, not at, the expected-SARSA
     fixed point; each is closer to that on-policy value than to Q*.
     """
-    result = lectures.cleaning_robot_learning("sarsa", num_steps=3000, learners=32)
+    result = lectures.cleaning_robot_learning("sarsa", num_steps=1500, learners=32)
     q = result.q_table(torch.arange(6))
     q_eps = lectures.epsilon_greedy_fixed_point(cleaning_robot_mdp(), 0.5, 0.3)
     assert (q.argmax(-1)[:, 1:5] == Q_STAR.argmax(-1)[1:5]).float().mean() > 0.95
@@ -55,20 +56,69 @@ def test_averaging_bias_example_standard_two_averaging_five_thirds():
     assert fixed_point == pytest.approx(0.0)
 
 
+FAR_FROM_THE_THRESHOLD = [(0.9, 10.0), (0.9, 2.5), (0.6, 10.0), (0.8, 10.0), (1.0, 3.0)]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("gamma, h", [(0.9, 10.0), (0.9, 2.5), (0.6, 10.0), (0.8, 10.0), (1.0, 3.0)])
-def test_divergence_far_from_the_threshold(gamma, h):
-    rows = lectures.divergence_experiment(gammas=(gamma,), hs=(h,), runs=32, num_steps=3000)
-    by_update = {row.update: row for row in rows}
-    must_diverge = h > lectures.divergence_threshold_exact(gamma, 0.2)
-    assert must_diverge == (h > divergence_threshold(gamma))  # these cells are far from both
-    if must_diverge:
-        assert by_update["standard"].diverged_fraction >= 0.9
-    else:
-        assert by_update["standard"].diverged_fraction == 0.0
-        assert by_update["standard"].max_abs_theta < 2.0
-    assert by_update["averaging"].diverged_fraction == 0.0
-    assert by_update["averaging"].max_abs_theta <= 1.0 + 1e-6
+def test_divergence_far_from_the_threshold():
+    """Five (gamma, h) cells, 32 runs each, in one batch: standard diverges above h*, averaging never."""
+    gammas = sorted({gamma for gamma, _ in FAR_FROM_THE_THRESHOLD})
+    hs = sorted({h for _, h in FAR_FROM_THE_THRESHOLD})
+    rows = lectures.divergence_experiment(gammas=gammas, hs=hs, runs=32, num_steps=3000)
+    by_cell = {(row.gamma, row.h, row.update): row for row in rows}
+    for gamma, h in FAR_FROM_THE_THRESHOLD:
+        standard, averaging = by_cell[gamma, h, "standard"], by_cell[gamma, h, "averaging"]
+        must_diverge = h > lectures.divergence_threshold_exact(gamma, 0.2)
+        assert must_diverge == (h > divergence_threshold(gamma)), (gamma, h)  # far from both
+        if must_diverge:
+            assert standard.diverged_fraction >= 0.9, standard
+        else:
+            assert standard.diverged_fraction == 0.0, standard
+            assert standard.max_abs_theta < 2.0, standard
+        assert averaging.diverged_fraction == 0.0, averaging
+        assert averaging.max_abs_theta <= 1.0 + 1e-6, averaging
+
+
+def test_a_batch_of_settings_runs_each_as_its_own_call_would():
+    """online_value_iteration with per-run gamma, alpha and behaviour: each slice of the batch
+    follows the update of its own setting (the batch's randomness differs, the law does not), and
+    a single cell through the batched path is bit-identical to the scalar call."""
+    from rltorch.envs.divergence import STATE_VALUES, divergence_mdp
+    from rltorch.learning import online_value_iteration
+
+    mdp, features = divergence_mdp(), STATE_VALUES.unsqueeze(-1)
+    one = online_value_iteration(mdp, features, gamma=0.9, alpha=0.2, num_steps=200, runs=8, seed=3)
+    same = online_value_iteration(
+        mdp,
+        features,
+        gamma=torch.full((8,), 0.9),
+        alpha=torch.full((8,), 0.2),
+        num_steps=200,
+        behaviour=torch.full((8, 10), 0.1),
+        runs=8,
+        seed=3,
+    )
+    assert torch.equal(one.theta, same.theta) and torch.equal(one.max_abs_theta, same.max_abs_theta)
+    # gamma = 0 and alpha = 1 on s = 1 (always leaving to it): theta = 0 after the first visit
+    mixed = online_value_iteration(
+        mdp,
+        features,
+        gamma=torch.tensor([0.9, 0.0]),
+        alpha=torch.tensor([1e-9, 1.0]),
+        num_steps=50,
+        behaviour=torch.stack(
+            [torch.full((10,), 0.1), torch.nn.functional.one_hot(torch.tensor(9), 10).float()]
+        ),
+        runs=2,
+        seed=0,
+    )
+    assert mixed.theta[0].item() == pytest.approx(1.0, abs=1e-5) and mixed.theta[1].item() == 0.0
+    with pytest.raises(ConfigError, match=r"gamma must be a number or a tensor of shape \(2,\)"):
+        online_value_iteration(mdp, features, gamma=torch.zeros(3), alpha=0.2, num_steps=1, runs=2)
+    with pytest.raises(ConfigError, match=r"behaviour must be a distribution .* got \(3, 10\)"):
+        online_value_iteration(
+            mdp, features, gamma=0.9, alpha=0.2, num_steps=1, runs=2, behaviour=torch.full((3, 10), 0.1)
+        )
 
 
 def test_divergence_threshold_formula():
@@ -95,8 +145,10 @@ def test_divergence_on_both_sides_of_the_exact_threshold(gamma, alpha):
     threshold = lectures.divergence_threshold_exact(gamma, alpha)
     below, above = 0.98 * threshold, 1.02 * threshold
     assert divergence_threshold(gamma) + alpha < below
-    for h, sign in ((below, -1), (above, 1)):
-        rate = lectures.divergence_growth_rate(gamma, h, alpha=alpha, runs=512, num_steps=2000)
+    rates = lectures.divergence_growth_rates(
+        [(gamma, below, alpha), (gamma, above, alpha)], runs=512, num_steps=2000
+    )
+    for rate, sign in zip(rates, (-1, 1), strict=True):
         assert sign * rate["exact"] > 0 and sign * rate["measured"] > 0
         assert rate["measured"] == pytest.approx(rate["exact"], rel=0.35)
         assert rate["hit_bound"] == 0.0

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -20,6 +21,24 @@ from rltorch.training import compose_config, train
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["experiment=smoke", "logger.progress=false", "logger.video=false"]
+
+
+@pytest.fixture(scope="module")
+def _migrated_store(tmp_path_factory) -> Path:
+    """An empty MLflow SQLite store with its schema migrated (MLflow's migrations take 1.5-2.5 s)."""
+    from mlflow import MlflowClient
+
+    path = tmp_path_factory.mktemp("mlflow") / "empty.db"
+    MlflowClient(tracking_uri=f"sqlite:///{path}").search_experiments()
+    return path
+
+
+@pytest.fixture
+def mlflow_uri(tmp_path, _migrated_store) -> str:
+    """A tracking URI of this test's own SQLite store: a copy of the migrated empty one."""
+    path = tmp_path / "mlflow.db"
+    shutil.copyfile(_migrated_store, path)
+    return f"sqlite:///{path}"
 
 
 def tensorboard_scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
@@ -57,8 +76,8 @@ def assert_same_points(tracker: dict, board: dict, *, skip=lambda tag: False) ->
 
 
 @pytest.mark.slow
-def test_mlflow_holds_every_tensorboard_point_and_the_config(tmp_path):
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+def test_mlflow_holds_every_tensorboard_point_and_the_config(tmp_path, mlflow_uri):
+    uri = mlflow_uri
     cfg = compose_config([*SMALL, "logger=mlflow", f"logger.mlflow_tracking_uri={uri}"])
     train(cfg, tmp_path / "run")
     run_id = json.loads((tmp_path / "run" / "tracker.json").read_text())["run_id"]
@@ -77,19 +96,20 @@ def test_mlflow_holds_every_tensorboard_point_and_the_config(tmp_path):
 
 @pytest.mark.slow
 def test_a_kill_between_the_mlflow_commit_and_the_checkpoint_resumes_without_a_repeated_point(
-    tmp_path, monkeypatch
+    tmp_path, monkeypatch, mlflow_uri
 ):
     """The second checkpoint write fails after its commit (the worst moment to die): the resumed
     segment continues the same MLflow run, which then equals an uninterrupted run's, point for point."""
     from rltorch.training import checkpoint as ckpt
 
-    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    uri = mlflow_uri
     overrides = [
         *SMALL,
         "logger=mlflow",
         f"logger.mlflow_tracking_uri={uri}",
         "checkpoint.every=256",
         "logger.scalars_every=256",
+        "train.total_steps=1024",
     ]
     train(compose_config(overrides), tmp_path / "whole")
 

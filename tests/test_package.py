@@ -2,7 +2,8 @@
 venv (with the constraints file), answers ``rltorch-train --help``, trains a 512-step smoke run and
 reports and judges it with ``rltorch-report`` and ``rltorch-judge``, from a directory that holds no checkout (the configs ship inside
 the package). The venv borrows this interpreter's installed dependencies through a ``.pth`` line
-instead of downloading them again; the rltorch it imports is the wheel's."""
+instead of downloading them again, and has no pip of its own (this interpreter's pip installs into
+it with ``--python``); the rltorch it imports is the wheel's."""
 
 from __future__ import annotations
 
@@ -48,7 +49,7 @@ def test_a_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     )
     wheel = next(wheels.glob("rltorch-*.whl"))
     venv = tmp_path / "venv"
-    _run([sys.executable, "-m", "venv", str(venv)], tmp_path)
+    _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], tmp_path)
     python = venv / "bin" / "python"
     purelib = _run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"], tmp_path)
     (Path(purelib.stdout.strip()) / "borrowed_dependencies.pth").write_text(
@@ -56,9 +57,11 @@ def test_a_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     )
     _run(
         [
-            str(python),
+            sys.executable,
             "-m",
             "pip",
+            "--python",
+            str(python),
             "install",
             "-q",
             "--no-deps",

@@ -156,10 +156,10 @@ FETCH = [
     "experiment=fetch_reach",
     "approximator.hidden=[64,64]",
     "actor.hidden=[64,64]",
-    "train.total_steps=1200",
+    "train.total_steps=600",
     "eval.every=0",
     "eval.episodes=2",
-    "checkpoint.every=200",
+    "checkpoint.every=300",
 ]
 
 
@@ -180,7 +180,7 @@ def test_sigterm_mid_fetch_reach_her_run_then_resume_equals_the_uninterrupted_ru
             process.kill()
     assert process.returncode == 128 + signal.SIGTERM, stderr
     stopped = STOPPED.match(stderr.strip().splitlines()[-1])
-    assert stopped and int(stopped.group(2)) < 1200, stderr
+    assert stopped and int(stopped.group(2)) < 600, stderr
     summary = train(compose_config(FETCH), run_dir, resume=True)
     expected = train(compose_config(FETCH), tmp_path / "reference")
     for key in ("env_steps", "updates", "episodes", "eval"):

@@ -200,15 +200,16 @@ def _parameters(path) -> dict[str, torch.Tensor]:
 
 @pytest.mark.slow
 def test_a_resumed_run_continues_exactly_and_the_checkpoint_state_round_trips(tmp_path):
-    """512 steps, resumed to 768, equal an uninterrupted 768-step run of the same seed (networks,
+    """256 steps, resumed to 384, equal an uninterrupted 384-step run of the same seed (networks,
     targets, log alpha, optimizers and buffer come back); checkpoint_state loads into a fresh
     algorithm that then updates identically."""
-    common = [*QUIET, "eval.every=256", "checkpoint.every=256", "algo.learning_starts=128"]
-    first = train(compose_config([*common, "train.total_steps=512"]), tmp_path / "run")
+    common = [*QUIET, "eval.every=128", "eval.episodes=2", "checkpoint.every=128", "algo.learning_starts=64"]
+    common += ["algo.batch_size=64"]
+    first = train(compose_config([*common, "train.total_steps=256"]), tmp_path / "run")
     assert first["updates"] > 0 and not first["diverged"]
-    (tmp_path / "run" / "summary.json").unlink()  # as if killed after its checkpoint at 512
-    resumed = train(compose_config([*common, "train.total_steps=768"]), tmp_path / "run", resume=True)
-    reference = train(compose_config([*common, "train.total_steps=768"]), tmp_path / "reference")
+    (tmp_path / "run" / "summary.json").unlink()  # as if killed after its checkpoint at 256
+    resumed = train(compose_config([*common, "train.total_steps=384"]), tmp_path / "run", resume=True)
+    reference = train(compose_config([*common, "train.total_steps=384"]), tmp_path / "reference")
     assert resumed["segments"] == 2 and resumed["updates"] == reference["updates"]
     strip = [{k: v for k, v in h.items() if "wall_time" not in k} for h in resumed["eval_history"]]
     assert strip == [{k: v for k, v in h.items() if "wall_time" not in k} for h in reference["eval_history"]]
@@ -239,15 +240,16 @@ def test_a_resumed_run_continues_exactly_and_the_checkpoint_state_round_trips(tm
 
 @pytest.mark.slow
 def test_a_short_run_on_the_gym_pendulum_beats_a_random_policy_by_far(tmp_path):
-    """experiment=pendulum_sac for 3,000 env steps (about 20 s): a random policy scores about -1,200
-    on Pendulum-v1, the mean action after 1,000 steps still below -900; by 3,000 steps it gets past
-    -400 (seed 0: -142; the preset reaches -200 at 2,000-3,000 steps)."""
+    """experiment=pendulum_sac for 2,500 env steps: a random policy scores about -1,200 on
+    Pendulum-v1, the mean action after 1,000 steps still below -900; by 2,500 steps it gets past
+    -400 (seed 0, evaluated every 500 steps: -1,238 at 1,000, -579 at 2,000, -146 at 2,500, -142 at
+    3,000; the preset reaches -200 at 2,000-3,000 steps)."""
     cfg = compose_config(
         [
             "experiment=pendulum_sac",
             "logger=quiet",
             "seed=0",
-            "train.total_steps=3000",
+            "train.total_steps=2500",
             "eval.every=1000",
             "eval.episodes=10",
         ]

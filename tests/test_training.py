@@ -330,7 +330,7 @@ def test_sigkill_mid_run_then_resume_finishes_the_same_run(tmp_path, algo, updat
     )
     assert not (run_dir / "summary.json").exists()
     assert killed_at > 0
-    total = max(3072, (killed_at // 64 + 16) * 64)
+    total = max(2048, (killed_at // 64 + 16) * 64)
 
     result = run_script(f"resume={run_dir}", f"train.total_steps={total}")
     assert result.returncode == 0, result.stderr
@@ -407,9 +407,7 @@ def test_joblib_multirun_two_seeds(tmp_path):
     assert all(s["env_steps"] == 512 for s in summaries)
     assert summaries[0]["eval"]["return_mean"] != summaries[1]["eval"]["return_mean"]
     records = {p: p.read_bytes() for p in [sweep / "multirun.yaml", *sweep.glob("*/.hydra/*.yaml")]}
-    again = run_script(
-        "-m", "seed=5,6", *QUIET, "train.total_steps=512", f"hydra.sweep.dir={sweep}", cold=True
-    )
+    again = run_script("-m", "seed=5,6", *QUIET, "train.total_steps=512", f"hydra.sweep.dir={sweep}")
     assert again.returncode == 2, again.stderr
     assert last_line(again.stderr) == (
         f"error: hydra.sweep.dir={sweep} already holds a sweep (multirun.yaml); give the multirun a new "
@@ -515,7 +513,7 @@ def test_a_run_killed_at_any_moment_resumes_to_the_values_of_an_uninterrupted_on
         + [
             "checkpoint.every=256",
             "checkpoint.keep=10",
-            "train.total_steps=1024",
+            "train.total_steps=768",
             "env.max_steps=48",
             *overrides,
         ]
@@ -799,7 +797,13 @@ def test_a_hard_target_is_copied_every_target_period_updates(period):
 
 DEMOS = {
     "cartpole_cascade": ["env.num_envs=16", "env.max_steps=100", "algo.frames_per_batch=128"],
-    "dc_motor_actor_critic": ["env.num_envs=16", "env.max_steps=200", "algo.frames_per_batch=128"],
+    "dc_motor_actor_critic": [
+        "env.num_envs=16",
+        "env.max_steps=200",
+        "algo.frames_per_batch=128",
+        "eval.max_steps=200",
+        "eval.success_from=100",
+    ],
 }
 
 

@@ -132,8 +132,8 @@ def online_value_iteration(
     mdp: FiniteMDP,
     features: torch.Tensor,
     *,
-    gamma: float,
-    alpha: float,
+    gamma: float | torch.Tensor,
+    alpha: float | torch.Tensor,
     num_steps: int,
     update: str = "standard",
     behaviour: torch.Tensor | None = None,
@@ -151,9 +151,15 @@ def online_value_iteration(
     (theta += alpha ((gamma theta - 0.5 theta) 0.5 h - theta)). ``behaviour`` [A] is the action
     distribution of the exploring agent (uniform by default). ``runs`` independent runs share one
     tensor program; each stops and is flagged ``diverged`` (with its step) once |theta| > bound.
+    ``gamma`` and ``alpha`` may be tensors [runs] and ``behaviour`` [runs, A], one setting per run,
+    so a whole grid of settings runs as one batch.
     """
-    check_positive(alpha, "alpha")
-    gamma = check_discount(gamma)
+    gamma = _per_run(gamma, runs, "gamma")
+    alpha = _per_run(alpha, runs, "alpha")
+    for value in alpha.unique().tolist():
+        check_positive(value, "alpha")
+    for value in gamma.unique().tolist():
+        check_discount(value)
     check_choice(update, "update", UPDATES)
     if features.shape[0] != mdp.num_states:
         raise ConfigError(
@@ -163,11 +169,15 @@ def online_value_iteration(
         features = features / features.sum(-1, keepdim=True).clamp_min(1e-30)
     behaviour = torch.full((mdp.num_actions,), 1.0 / mdp.num_actions) if behaviour is None else behaviour
     if (
-        behaviour.shape != (mdp.num_actions,)
+        behaviour.shape not in ((mdp.num_actions,), (runs, mdp.num_actions))
         or (behaviour < 0).any()
-        or abs(float(behaviour.sum()) - 1) > 1e-6
+        or ((behaviour.sum(-1) - 1).abs() > 1e-6).any()
     ):
-        raise ConfigError(f"behaviour must be a distribution over the {mdp.num_actions} actions")
+        raise ConfigError(
+            f"behaviour must be a distribution over the {mdp.num_actions} actions, shape "
+            f"({mdp.num_actions},) or ({runs}, {mdp.num_actions}) (one per run), got {tuple(behaviour.shape)}"
+        )
+    behaviour = behaviour.expand(runs, -1)
     generator = torch.Generator().manual_seed(seed)
     starts = torch.nonzero(mdp.nonterminal).squeeze(-1) if mdp.start_states is None else mdp.start_states
     theta = torch.as_tensor(theta0, dtype=torch.get_default_dtype()).expand(runs, features.shape[1]).clone()
@@ -182,7 +192,7 @@ def online_value_iteration(
             if not bootstrap_terminal:
                 values = values.masked_fill(mdp.terminal, 0.0)
             successor = values[:, mdp.next_state]
-            backup = (mdp.prob * (mdp.reward + gamma * successor)).sum(-1).max(-1).values
+            backup = (mdp.prob * (mdp.reward + gamma.view(-1, 1, 1, 1) * successor)).sum(-1).max(-1).values
             target = backup.gather(1, state.unsqueeze(-1)).squeeze(-1).masked_fill(mdp.terminal[state], 0.0)
         phi = features[state]
         if update == "standard":
@@ -192,16 +202,28 @@ def online_value_iteration(
         (grad,) = torch.autograd.grad(loss.sum(), theta)
         with torch.no_grad():
             live = ~diverged
-            theta[live] -= alpha * grad[live]
+            theta[live] -= alpha[live].unsqueeze(-1) * grad[live]
             size = theta.abs().amax(-1)
             max_abs = torch.maximum(max_abs, size)
             blew_up = live & ~(size <= bound)
             diverged |= blew_up
             diverged_at = torch.where(blew_up, step, diverged_at)
-            action = torch.multinomial(behaviour.expand(runs, -1), 1, generator=generator).squeeze(-1)
+            action = torch.multinomial(behaviour, 1, generator=generator).squeeze(-1)
             next_state, _, _ = mdp.sample(state, action, generator=generator)
             restart = starts[torch.randint(len(starts), (runs,), generator=generator)]
             state = torch.where(mdp.terminal[state], restart, next_state)
         if diverged.all():
             break
     return OnlineVIResult(theta.detach(), max_abs, diverged, diverged_at)
+
+
+def _per_run(value: float | torch.Tensor, runs: int, name: str) -> torch.Tensor:
+    """A setting shared by all runs (a number) or one per run (a tensor [runs])."""
+    value = torch.as_tensor(value, dtype=torch.get_default_dtype())
+    if value.dim() == 0:
+        return value.expand(runs)
+    if value.shape != (runs,):
+        raise ConfigError(
+            f"{name} must be a number or a tensor of shape ({runs},) (one per run), got {tuple(value.shape)}"
+        )
+    return value

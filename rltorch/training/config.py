@@ -357,8 +357,14 @@ def algorithm_schemas() -> dict[str, type]:
 
 def register_configs() -> None:
     """Store the schemas: ``base_config`` and ``schema/<group>/<name>`` (YAML options extend them
-    with ``defaults: [/schema/<group>/<name>@_here_]``)."""
+    with ``defaults: [/schema/<group>/<name>@_here_]``).
+
+    Hydra deep-copies its config repository once per composition and per config-group listing,
+    the ConfigStore singleton with it (every schema node: a third of a composition's time, and of
+    ``--help``, which lists the groups 120 times). The store is read-only there (each load
+    deep-copies the node it returns), so the singleton is its own deep copy."""
     store = ConfigStore.instance()
+    store.__deepcopy__ = lambda memo: store
     store.store(name="base_config", node=Config)
     store.store(group="schema/env", name="env", node=EnvConfig)
     for name, entry in ALGORITHMS.items():

@@ -78,6 +78,8 @@ class LogScalars(Hook):
 
 class LogHistograms(Hook):
     def run(self, trainer) -> None:
+        if not trainer.logger.keeps_media:
+            return
         for name, module in trainer.algorithm.networks().items():
             trainer.logger.histograms(module, trainer.step, prefix=f"params/{name}")
 
@@ -96,7 +98,7 @@ class LogSurfaces(Hook):
             trainer.segment_eval_time += time.perf_counter() - start
 
     def run(self, trainer) -> None:
-        if trainer.step == self.last_step:
+        if trainer.step == self.last_step or not trainer.logger.keeps_media:
             return
         self.last_step = trainer.step
         parts = trainer.parts
@@ -110,8 +112,8 @@ class LogSurfaces(Hook):
 
 class Evaluate(Hook):
     """Greedy episodes of ``eval_policy`` on the evaluation env (``eval/``); ``video`` and
-    ``trajectory`` (also on with video) log the first episode's media. Not at the run's last step:
-    the final evaluation follows it."""
+    ``trajectory`` (also on with video) log the first episode's media, where the logger keeps
+    media. Not at the run's last step: the final evaluation follows it."""
 
     def __init__(self, every: int, *, video: bool, video_every: int):
         super().__init__(every)
@@ -134,6 +136,7 @@ class Evaluate(Hook):
         start = time.perf_counter()
         parts, step, logger = trainer.parts, trainer.step, trainer.logger
         info = parts.info
+        video, trajectory = video and logger.keeps_media, trajectory and logger.keeps_media
         result = evaluate(
             parts.eval_env,
             trainer.algorithm.eval_policy,

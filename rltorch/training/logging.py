@@ -125,6 +125,12 @@ class RunLogger:
             )
         self.quiet = not progress
 
+    @property
+    def keeps_media(self) -> bool:
+        """Whether an image, video or histogram logged here is kept (by TensorBoard or a tracker):
+        with neither (``logger=quiet``), the hooks skip drawing them."""
+        return self.writer is not None or self.tracker is not None
+
     @contextlib.contextmanager
     def events(self):
         """A failed TensorBoard write (a full disk, the file size limit) as one ConfigError naming
