@@ -133,6 +133,8 @@ def report() -> int:
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     args = parser.parse_args()
     try:
+        import rliable  # noqa: F401  (rltorch.report imports it where it computes)
+
         from rltorch.report import report as write_report
     except ImportError as error:
         print(

@@ -7,7 +7,8 @@ percentile-bootstrap interval over seeds, against env steps and against training
 (evaluation excluded, from ``summary.json``'s evaluation history), and the final value's
 interquartile mean (IQM: the mean of the middle 50 % of runs) with its 95 % interval, as
 Agarwal et al. 2021 recommend; the intervals and the IQM are rliable's (stratified bootstrap over
-runs; one task here, so the strata are the group's runs). ``scripts/report.py`` is the CLI.
+runs; one task here, so the strata are the group's runs; imported where they are computed: rliable
+brings SciPy, arch and pandas, 2 s). ``scripts/report.py`` is the CLI.
 """
 
 from __future__ import annotations
@@ -16,8 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from rliable import library as rly
-from rliable import metrics
 
 from rltorch.errors import ConfigError
 
@@ -131,6 +130,8 @@ def group_runs(records: list[RunRecord]) -> dict[str, list[RunRecord]]:
 
 def _interval(values: np.ndarray, aggregate, reps: int, seed: int) -> tuple[float, float, float]:
     """aggregate(values) and rliable's 95 % stratified-bootstrap interval; values [runs]."""
+    from rliable import library as rly
+
     np.random.seed(seed)  # rliable draws from numpy's global generator
     point, interval = rly.get_interval_estimates(
         {"x": values.reshape(-1, 1)}, lambda scores: np.array([aggregate(scores)]), reps=reps
@@ -139,6 +140,8 @@ def _interval(values: np.ndarray, aggregate, reps: int, seed: int) -> tuple[floa
 
 
 def iqm(scores: np.ndarray) -> float:
+    from rliable import metrics
+
     return float(metrics.aggregate_iqm(scores))
 
 

@@ -33,6 +33,9 @@ TINY += [
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("sweep")
+    # the first run in a process pays one-time lazy imports inside its training time, which can
+    # push its first evaluation past the others' last on the train-seconds axis: warm up first
+    train(compose_config(TINY), tmp_path_factory.mktemp("warm_up"))
     summaries = {}
     for name, overrides in {
         "a0": ["seed=0"],
