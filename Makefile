@@ -1,5 +1,9 @@
 # Two entry points for a fresh machine: `make train` (main job) and `make test` (whole suite).
 PYTHON ?= python3
+# Python's default: bytecode caches (rltorch's modules, pytest's rewritten tests) are written and
+# reused by every process a command starts; an environment that turns them off
+# (PYTHONDONTWRITEBYTECODE) makes each cold interpreter and each test worker compile them again
+unexport PYTHONDONTWRITEBYTECODE
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
