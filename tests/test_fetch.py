@@ -275,8 +275,9 @@ def test_a_fetch_snapshot_continues_every_copy_exactly():
 @pytest.mark.timeout(240)
 def test_short_fetch_reach_run_beats_random(tmp_path):
     """DDPG + HER on FetchReach-v4 for 2,000 steps, judged on 20 goals of a seed neither training
-    nor evaluation during training used. Measured: success 1.0 from about 1,500 steps; a random
-    policy reaches the goal in about 10% of episodes."""
+    nor evaluation during training used. Measured (seed 0): 0.1 of these goals after 1,200 and
+    after 1,500 steps, so the run stays at 2,000; a random policy reaches the goal in about 10% of
+    episodes."""
     cfg = compose_config([*REACH, *SMALL, "train.total_steps=2000", "eval.every=0", "checkpoint.every=0"])
     train(cfg, tmp_path / "run")
     from rltorch.training.evaluation import evaluate
