@@ -169,13 +169,13 @@ def divergence_experiment(
     ``num_steps``, so just above the threshold, where the growth is slow, the fraction is below 1.
     All (gamma, h) cells run as one batch of ``runs`` runs each, per update.
     """
-    cells = [(float(gamma), float(h)) for gamma in gammas for h in hs]
+    cells = [(float(gamma), float(h), float(alpha)) for gamma in gammas for h in hs]
     results = {
-        update: _divergence_batch(cells, alpha, runs, num_steps, update=update, bound=1e6, seed=seed)
+        update: _divergence_batch(cells, runs, num_steps, update=update, bound=1e6, seed=seed)
         for update in UPDATES
     }
     rows = []
-    for index, (gamma, h) in enumerate(cells):
+    for index, (gamma, h, _) in enumerate(cells):
         for update in UPDATES:
             result = results[update]
             runs_of_cell = slice(index * runs, (index + 1) * runs)
@@ -193,20 +193,18 @@ def divergence_experiment(
     return rows
 
 
-def _divergence_batch(cells, alpha, runs, num_steps, *, update, bound, seed) -> OnlineVIResult:
-    """``runs`` runs of each (gamma, h[, alpha]) cell in one :func:`online_value_iteration` batch."""
-    settings = torch.tensor([(cell[0], cell[1], cell[2] if len(cell) > 2 else alpha) for cell in cells])
-    gamma, h, step_size = settings.repeat_interleave(runs, dim=0).unbind(-1)
+def _divergence_batch(cells, runs, num_steps, *, update, bound, seed) -> OnlineVIResult:
+    """``runs`` runs of each (gamma, h, alpha) cell in one :func:`online_value_iteration` batch."""
+    gamma, _, alpha = torch.tensor(cells).repeat_interleave(runs, dim=0).unbind(-1)
+    behaviour = torch.stack([_leaving_behaviour(h) for _, h, _ in cells]).repeat_interleave(runs, dim=0)
     return online_value_iteration(
         divergence_mdp(),
         STATE_VALUES.unsqueeze(-1),
         gamma=gamma,
-        alpha=step_size,
+        alpha=alpha,
         num_steps=num_steps,
         update=update,
-        behaviour=torch.stack([_leaving_behaviour(float(cell[1])) for cell in cells]).repeat_interleave(
-            runs, 0
-        ),
+        behaviour=behaviour,
         runs=runs * len(cells),
         bound=bound,
         seed=seed,
@@ -229,7 +227,7 @@ def divergence_growth_rates(
 ) -> list[dict[str, float]]:
     """:func:`divergence_growth_rate` for each (gamma, h, alpha) of ``cells``, all in one batch."""
     cells = [tuple(float(v) for v in cell) for cell in cells]
-    result = _divergence_batch(cells, None, runs, num_steps, update="standard", bound=1e30, seed=seed)
+    result = _divergence_batch(cells, runs, num_steps, update="standard", bound=1e30, seed=seed)
     theta = result.theta.squeeze(-1).double().view(len(cells), runs)
     hit_bound = result.diverged.double().view(len(cells), runs)
     return [

@@ -5,8 +5,10 @@ import torch
 
 from rltorch import lectures
 from rltorch.envs import cleaning_robot_mdp, divergence_threshold
+from rltorch.envs.divergence import STATE_VALUES, divergence_mdp
 from rltorch.envs.maze import layout_grid
 from rltorch.errors import ConfigError
+from rltorch.learning import online_value_iteration
 from rltorch.planning import q_iteration
 
 Q_STAR = torch.tensor([[0.0, 0.0], [1.0, 0.625], [0.5, 1.25], [0.625, 2.5], [1.25, 5.0], [0.0, 0.0]])
@@ -83,9 +85,6 @@ def test_a_batch_of_settings_runs_each_as_its_own_call_would():
     """online_value_iteration with per-run gamma, alpha and behaviour: each slice of the batch
     follows the update of its own setting (the batch's randomness differs, the law does not), and
     a single cell through the batched path is bit-identical to the scalar call."""
-    from rltorch.envs.divergence import STATE_VALUES, divergence_mdp
-    from rltorch.learning import online_value_iteration
-
     mdp, features = divergence_mdp(), STATE_VALUES.unsqueeze(-1)
     one = online_value_iteration(mdp, features, gamma=0.9, alpha=0.2, num_steps=200, runs=8, seed=3)
     same = online_value_iteration(

@@ -160,6 +160,7 @@ def online_value_iteration(
         check_positive(value, "alpha")
     for value in gamma.unique().tolist():
         check_discount(value)
+    discount, step_size = gamma.view(-1, 1, 1, 1), alpha.unsqueeze(-1)
     check_choice(update, "update", UPDATES)
     if features.shape[0] != mdp.num_states:
         raise ConfigError(
@@ -192,7 +193,7 @@ def online_value_iteration(
             if not bootstrap_terminal:
                 values = values.masked_fill(mdp.terminal, 0.0)
             successor = values[:, mdp.next_state]
-            backup = (mdp.prob * (mdp.reward + gamma.view(-1, 1, 1, 1) * successor)).sum(-1).max(-1).values
+            backup = (mdp.prob * (mdp.reward + discount * successor)).sum(-1).max(-1).values
             target = backup.gather(1, state.unsqueeze(-1)).squeeze(-1).masked_fill(mdp.terminal[state], 0.0)
         phi = features[state]
         if update == "standard":
@@ -202,7 +203,7 @@ def online_value_iteration(
         (grad,) = torch.autograd.grad(loss.sum(), theta)
         with torch.no_grad():
             live = ~diverged
-            theta[live] -= alpha[live].unsqueeze(-1) * grad[live]
+            theta[live] -= step_size[live] * grad[live]
             size = theta.abs().amax(-1)
             max_abs = torch.maximum(max_abs, size)
             blew_up = live & ~(size <= bound)
