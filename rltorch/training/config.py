@@ -355,6 +355,9 @@ def algorithm_schemas() -> dict[str, type]:
     return {name: entry.schema for name, entry in ALGORITHMS.items()}
 
 
+_STORED: dict = {}  # the schemas register_configs stored last, and the store's repository then
+
+
 def register_configs() -> None:
     """Store the schemas: ``base_config`` and ``schema/<group>/<name>`` (YAML options extend them
     with ``defaults: [/schema/<group>/<name>@_here_]``).
@@ -362,9 +365,23 @@ def register_configs() -> None:
     Hydra deep-copies its config repository once per composition and per config-group listing,
     the ConfigStore singleton with it (every schema node: a third of a composition's time, and of
     ``--help``, which lists the groups 120 times). The store is read-only there (each load
-    deep-copies the node it returns), so the singleton is its own deep copy."""
+    deep-copies the node it returns), so the singleton is its own deep copy.
+
+    Storing converts every schema to an OmegaConf node (0.1 s, two thirds of a composition), so
+    a second call stores again only when the schemas differ from the ones stored (an algorithm
+    registered since, or a store that lost them)."""
     store = ConfigStore.instance()
     store.__deepcopy__ = lambda memo: store
+    stored = (
+        tuple((name, entry.schema) for name, entry in ALGORITHMS.items()),
+        tuple(APPROXIMATOR_SCHEMAS.items()),
+    )
+    if (
+        _STORED.get("schemas") == stored
+        and _STORED.get("repo") is store.repo
+        and "base_config.yaml" in store.repo
+    ):
+        return
     store.store(name="base_config", node=Config)
     store.store(group="schema/env", name="env", node=EnvConfig)
     for name, entry in ALGORITHMS.items():
@@ -374,6 +391,7 @@ def register_configs() -> None:
     store.store(group="schema/model", name="local_linear", node=LocalLinearModelConfig)
     for name, schema in APPROXIMATOR_SCHEMAS.items():
         store.store(group="schema/approximator", name=name, node=schema)
+    _STORED.update(schemas=stored, repo=store.repo)
 
 
 def typed_config(loaded, source: str = "config"):
