@@ -20,6 +20,7 @@ ADVANTAGE_FEATURES = ("compatible", "plain")  # the natural actor-critic's advan
 ESTIMATORS = ("td0", "td_lambda")
 REPLAY_LOSSES = ("ddpg", "td3")
 SCHEDULES = ("constant", "linear", "exponential", "glie")
+LR_SCHEDULES = ("constant", "linear", "cosine")  # algo.lr_schedule.schedule
 ACTIVATIONS = ("relu", "tanh", "elu", "softplus")
 OUTPUTS = (*ACTIVATIONS, "softmax", "normalized_relu")
 AVERAGING_OUTPUTS = ("softmax", "normalized_relu")

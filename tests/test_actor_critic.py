@@ -610,3 +610,40 @@ def test_the_critic_can_have_its_own_optimizer():
         torch.optim.SGD,
         torch.optim.Adam,
     )
+
+
+def test_a_learning_rate_schedule_scales_every_rate_of_the_learner_and_a_bad_one_is_one_error(tmp_path):
+    """algo.lr_schedule: f(k / S) = 1 + (end - 1) k / S (linear) or end + (1 - end)(1 + cos(pi k / S)) / 2
+    (cosine), S = train.total_steps by default, applied to every group of the actor's and the critic's
+    optimizers before the updates on the batch that brought the run to env step k."""
+    from rltorch.algorithms.optim import LearningRateSchedule
+    from rltorch.training import load_run
+
+    linear, cosine = LearningRateSchedule("linear", 0.2, 1000), LearningRateSchedule("cosine", 0.2, 1000)
+    for k, lin, cos in [(0, 1.0, 1.0), (250, 0.8, 0.2 + 0.8 * (1 + math.sqrt(0.5)) / 2), (500, 0.6, 0.6)]:
+        assert linear.factor(k) == pytest.approx(lin) and cosine.factor(k) == pytest.approx(cos)
+    assert linear.factor(1000) == linear.factor(5000) == pytest.approx(0.2) == cosine.factor(5000)
+
+    overrides = ["algo=cacla", "env=pendulum", "logger=quiet", "eval.every=0", "algo.actor_lr=0.5"]
+    overrides += [
+        "algo.critic_lr=0.25",
+        "algo.frames_per_batch=64",
+        "env.num_envs=16",
+        "train.total_steps=384",
+    ]
+    cfg = compose_config([*overrides, "algo.lr_schedule.schedule=linear", "algo.lr_schedule.end=0.5"])
+    train(cfg, tmp_path / "run")
+    _, parts = load_run(tmp_path / "run")
+    factor = 1 - 0.5 * 384 / 384
+    rates = {name: [g["lr"] for g in opt.param_groups] for name, opt in parts.algorithm.optimizers().items()}
+    assert rates == {"actor": [pytest.approx(0.5 * factor)], "critic": [pytest.approx(0.25 * factor)]}
+    cfg = compose_config([*overrides, "algo.lr_schedule.schedule=cosine", "algo.lr_schedule.steps=768"])
+    train(cfg, tmp_path / "half")
+    _, parts = load_run(tmp_path / "half")
+    assert parts.algorithm.actor_optimizer.param_groups[0]["lr"] == pytest.approx(0.25)  # f(1/2) = 1/2
+    for bad, key in [
+        ("algo.lr_schedule.schedule=step", "algo.lr_schedule.schedule"),
+        ("algo.lr_schedule.end=2", "algo.lr_schedule.end"),
+    ]:
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+            train(compose_config([*overrides, bad]), tmp_path / bad.split("=")[0])

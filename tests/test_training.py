@@ -493,7 +493,7 @@ KILL_MOMENTS = [
     "overrides",
     [
         [],
-        ["algo=cacla"],
+        ["algo=cacla", "algo.lr_schedule.schedule=cosine", "algo.lr_schedule.end=0.1"],
         ["env=cleaning_robot", "approximator=one_hot", "env.num_envs=8"],
         ["env=cartpole_cascade", "algo=cacla", "approximator=fuzzy", "actor=fuzzy"],
     ],

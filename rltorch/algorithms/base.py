@@ -27,6 +27,7 @@ from tensordict.nn import TensorDictSequential
 from torch import nn
 
 from rltorch.algorithms.networks import build_network_input
+from rltorch.algorithms.optim import LearningRateSchedule
 from rltorch.algorithms.schemas import ALGORITHMS
 from rltorch.envs.spec import EnvInfo
 from rltorch.errors import ConfigError, check_discount, check_positive
@@ -74,6 +75,14 @@ class Algorithm(nn.Module):
         self.grad_clip = algo.get("grad_clip")
         if self.grad_clip is not None:
             check_positive(self.grad_clip, "algo.grad_clip")
+        self.lr_schedule = None  # every optimizer's rates times f(k / S) (algo.lr_schedule), set in observe
+        schedule = algo.get("lr_schedule")
+        if schedule is not None:
+            lr_schedule = LearningRateSchedule(
+                schedule.schedule, schedule.end, schedule.get("steps") or cfg.train.total_steps
+            )
+            self.lr_schedule = None if lr_schedule.constant else lr_schedule
+        self.lr_factor = 1.0
 
     # -- experience -----------------------------------------------------------------------------
     observation_key = (
@@ -163,10 +172,13 @@ class Algorithm(nn.Module):
         count = int(credit)
         return count, credit - count
 
-    def observe(self, frames: int) -> None:
-        """Advance the exploration schedule (if any) by ``frames`` env steps."""
+    def observe(self, frames: int, env_steps: int) -> None:
+        """Advance the exploration schedule (if any) by ``frames`` env steps and set the learning
+        rates of ``algo.lr_schedule`` for the run's ``env_steps`` (the updates on this batch use them)."""
         if self.exploration is not None:
             self.exploration.step(frames)
+        if self.lr_schedule is not None:
+            self.lr_factor = self.lr_schedule.apply(self.optimizers().values(), env_steps)
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         raise NotImplementedError
@@ -230,6 +242,8 @@ class Algorithm(nn.Module):
     # -- diagnostics ----------------------------------------------------------------------------
     def scalars(self) -> dict[str, float]:
         values = {}
+        if self.lr_schedule is not None:
+            values["charts/lr_factor"] = self.lr_factor
         if self.replay_buffer is not None:
             values["charts/buffer_size"] = float(len(self.replay_buffer))
         if self.dyna is not None:

@@ -83,7 +83,7 @@ class FuzzyQIteration(Algorithm):
     def progress(self) -> dict[str, str]:
         return {"change": f"{float(self.change):.1e}"}
 
-    def observe(self, frames: int) -> None:
+    def observe(self, frames: int, env_steps: int) -> None:
         pass
 
     def update(self, data: TensorDictBase | None = None) -> dict[str, torch.Tensor]:

@@ -218,6 +218,7 @@ class NaturalActorCritic(GaussianActorCritic):
         advantage = None
         if algo.critic_features == "plain":
             advantage = build_state_action_value(cfg.approximator, self.network_info).module
+        self.cfg_actor_lr = float(algo.actor_lr)
         self.natural = NaturalActorCriticUpdate(
             self.loss,
             self.critic_optimizer,
@@ -236,6 +237,12 @@ class NaturalActorCritic(GaussianActorCritic):
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         return self.natural(data, self.sigma())
+
+    def observe(self, frames: int, env_steps: int) -> None:
+        """As every learner's, and the actor's own step alpha_actor w (no optimizer) follows
+        ``algo.lr_schedule`` too."""
+        super().observe(frames, env_steps)
+        self.natural.actor_lr = float(self.cfg_actor_lr) * self.lr_factor
 
     def optimizers(self) -> dict:
         return {"critic": self.critic_optimizer, "advantage": self.natural.advantage_optimizer}

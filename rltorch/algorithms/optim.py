@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 
-from rltorch.choices import OPTIMIZERS
-from rltorch.errors import check_choice
+from rltorch.choices import LR_SCHEDULES, OPTIMIZERS
+from rltorch.errors import check_choice, check_positive, check_probability
 
 
 def make_optimizer(name: str, parameters, lr: float, key: str = "algo.optimizer") -> torch.optim.Optimizer:
@@ -16,6 +18,44 @@ def make_optimizer(name: str, parameters, lr: float, key: str = "algo.optimizer"
     parameters = list(parameters)
     optimizer = torch.optim.Adam if name == "adam" else torch.optim.SGD
     return optimizer(parameters, lr=lr, foreach=True)
+
+
+class LearningRateSchedule:
+    """alpha_k = alpha_0 f(k / S) for every parameter group, alpha_0 its configured rate, k env steps:
+
+        constant  f = 1
+        linear    f = 1 + (end - 1) min(k / S, 1)                (Stable-Baselines3's linear schedule)
+        cosine    f = end + (1 - end) (1 + cos(pi min(k / S, 1))) / 2   (SGDR without restarts)
+
+    alpha_0 is kept in each group as ``initial_lr`` (as ``torch.optim.lr_scheduler`` does), so it
+    travels with the optimizer's ``state_dict`` and a resumed run sets the same rates.
+    """
+
+    def __init__(self, schedule: str, end: float, steps: int, key: str = "algo.lr_schedule"):
+        self.schedule = check_choice(schedule, f"{key}.schedule", LR_SCHEDULES)
+        self.end = float(check_probability(end, f"{key}.end"))
+        self.steps = int(check_positive(steps, f"{key}.steps"))
+
+    @property
+    def constant(self) -> bool:
+        return self.schedule == "constant"
+
+    def factor(self, env_steps: int) -> float:
+        progress = min(max(int(env_steps), 0) / self.steps, 1.0)
+        if self.schedule == "linear":
+            return 1.0 + (self.end - 1.0) * progress
+        if self.schedule == "cosine":
+            return self.end + (1.0 - self.end) * 0.5 * (1.0 + math.cos(math.pi * progress))
+        return 1.0
+
+    def apply(self, optimizers, env_steps: int) -> float:
+        """Set every group's rate for env step ``env_steps``; returns f."""
+        factor = self.factor(env_steps)
+        for optimizer in optimizers:
+            for group in optimizer.param_groups:
+                group.setdefault("initial_lr", group["lr"])
+                group["lr"] = group["initial_lr"] * factor
+        return factor
 
 
 class HeadTrunkOptimizer:

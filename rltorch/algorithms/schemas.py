@@ -93,6 +93,18 @@ class HERConfig:
     )  # share of each minibatch relabelled: 0.8 = 4 relabelled goals per real one
 
 
+@dataclass
+class LearningRateScheduleConfig:
+    """Every learning rate of the learner's optimizers times f(k / S) at env step k
+    (:class:`rltorch.algorithms.optim.LearningRateSchedule`); ``constant`` leaves them as set."""
+
+    schedule: str = setting(
+        "constant", choices=choices.LR_SCHEDULES
+    )  # constant | linear: 1 + (end - 1) min(k / S, 1) | cosine: end + (1 - end) (1 + cos(pi min(k / S, 1))) / 2
+    end: float = setting(0.0, UNIT)  # f at S and after: the final rate as a fraction of the configured one
+    steps: int | None = setting(None, AT_LEAST_1)  # S in env steps; null = train.total_steps
+
+
 # --- the bases ------------------------------------------------------------------------------------
 @dataclass
 class AlgorithmConfig:
@@ -122,6 +134,7 @@ class LearnerConfig(AlgorithmConfig):
         False, state=True
     )  # networks read (x - mean) / std of all inputs seen, clipped to +-input_clip
     input_clip: float = setting(5.0, POSITIVE)  # clip of the normalised inputs (HER baselines: 5)
+    lr_schedule: LearningRateScheduleConfig = field(default_factory=LearningRateScheduleConfig)
 
 
 @dataclass

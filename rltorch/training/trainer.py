@@ -175,7 +175,7 @@ class Trainer:
             raise ConfigError(f"env {self.parts.info.name!r} returned {bad}; stopping, {self.last_good()}")
         frames = batch.numel()
         counters.env_steps += frames
-        algorithm.observe(frames)
+        algorithm.observe(frames, counters.env_steps)
         counters.episodes += len(self.episodes.record(batch, self.logger, counters.env_steps))
         data = algorithm.transitions(batch)
         if algorithm.replay_buffer is not None:

@@ -7,17 +7,19 @@
 # 3 V core give at most 6.7 V/rad against gravity's 4.0 V/rad; thetadot at 0, +-1.08, +-3.05, ...
 # rad/s, so the core next to upright no longer mixes holding with braking an arrival), the actor
 # odd (h(-x) = -h(x), so h(0) = 0: no bias to hold the pendulum off upright), 256 copies from
-# random starts, TD(lambda = 0.95) over 4 steps per copy per update, Adam 0.1, sigma 0.5 -> 0.05
-# of the half-range linearly over the 4M env steps. The online learner does not settle (its final
+# random starts, TD(lambda = 0.95) over 4 steps per copy per update, Adam 0.1, sigma 0.5 -> 0.1
+# of the half-range linearly over the 4M env steps (0.05 left seed 202 holding the pendulum still
+# at 0.26 rad; 0.1: 100 % in seed 202 and the ten tuning seeds 10-19). The online learner does not settle (its final
 # mean policy swings up in 4 of the 10 tuning seeds), so the run evaluates every 102,400 steps on 64 starts near
 # hanging down (eval.env_kwargs, the eval env's own generator) for 5 s (eval.max_steps 1000) and
 # keeps the policy with the most starts inside the target set (|theta| < 0.1 rad, |thetadot| < 1
 # rad/s) from 3 s to the end (eval.success: held, eval.success_from 600: the judge's rule), then
 # the best return (eval.keep_best: checkpoints/best.pt). Tuned on seeds 10-19, judged on 100 starts
 # from generator 777 (scripts/bench_dc_motor_actor_critic.py --start-seed 777); the first frozen
-# form (thetadot cores even) gave 100 % in 9 of 10 of seeds 100-109 (0 % in seed 101); this one:
-# 100 % in 10 of 10 tuning seeds, and on seeds 200-209 (run once after the freeze, the benchmark's
-# 100 starts, seed 4242) 100 % in 9 of 10, 0 % in seed 202 (docs/actor-critic-demos.md).
+# form (thetadot cores even) gave 100 % in 9 of 10 of seeds 100-109 (0 % in seed 101); the second
+# (sigma to 0.05): 100 % in 10 of 10 tuning seeds, and on seeds 200-209 (run once after the freeze,
+# the benchmark's 100 starts, seed 4242) 100 % in 9 of 10, 0 % in seed 202; this third one is
+# judged on seeds 300-309 (docs/actor-critic-demos.md).
 defaults:
   - override /env: dc_motor_pendulum
   - override /algo: cacla
@@ -52,7 +54,7 @@ algo:
   exploration:
     schedule: linear
     start: 0.5
-    end: 0.05
+    end: 0.1
     steps: 4000000
 eval:
   every: 102400
