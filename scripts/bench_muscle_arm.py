@@ -134,32 +134,50 @@ def train_run(preset: str, seed: int, steps: int, run_dir: Path) -> dict:
 
 
 @torch.no_grad()
-def plot_reach(path: Path, target: int = 0) -> None:
+def reach(policy: Callable[[torch.Tensor, object], torch.Tensor], target: int = 0) -> dict[str, torch.Tensor]:
+    """Judged target ``target`` flown by ``policy(state, env)`` for the episode on the exact model (all
+    judged targets are flown, batched; this one is kept): ``times`` [T + 1] (s), ``elbow`` and
+    ``end_effector`` [T + 1, 2] (m), ``distance`` [T + 1] (m) to ``target_position`` [2], the commands
+    [T, 4] (bar, clipped to the box as in :func:`judge`) and the muscles' ``pressures`` [T, 4] after each
+    step, and ``held`` [T] (bool: success declared by then)."""
+    env = judge_env()
+    state = env.reset()["state"]
+    states, commands = [state[target]], []
+    for _ in range(env.max_steps):
+        action = policy(state, env).to(state.dtype).clamp(0.0, env.max_pressure)
+        state = env.dynamics(state, action)[0]
+        states.append(state[target])
+        commands.append(action[target])
+    states = torch.stack(states)
+    elbow, end_effector = env.forward_kinematics(states[:, 0:2])
+    return {
+        "times": torch.arange(len(states), dtype=torch.float64) * env.dt,
+        "elbow": elbow,
+        "end_effector": end_effector,
+        "target_position": states[0, 8:10],
+        "distance": env.end_effector_distance(states),
+        "commands": torch.stack(commands),
+        "pressures": states[1:, 4:8],
+        "held": env.success(states[1:]),
+    }
+
+
+@torch.no_grad()
+def plot_reach(path: Path | None = None, target: int = 0):
     """The PID reference's reach of judged target ``target``: the end effector's distance to it and the
     four commanded and actual pressures against time (the co-contraction, the gravity load on the
-    shoulder, the pressure lag)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+    shoulder, the pressure lag); saved to ``path`` if given. Returns the figure."""
     import matplotlib.pyplot as plt
 
     env = judge_env()
-    state = env.reset()["state"]
-    controller = pid_reference()
-    times, distances, commands, pressures = [0.0], [float(env.end_effector_distance(state)[target])], [], []
-    for k in range(env.max_steps):
-        action = controller(state, env)
-        state = env.dynamics(state, action)[0]
-        times.append((k + 1) * env.dt)
-        distances.append(float(env.end_effector_distance(state)[target]))
-        commands.append(action[target].tolist())
-        pressures.append(state[target, 4:8].tolist())
+    run = reach(pid_reference(), target)
+    times, distances = run["times"].tolist(), run["distance"].tolist()
+    commands, pressures = run["commands"], run["pressures"]
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 4.6), sharex=True)
     top.plot(times, [100 * d for d in distances], color="k")
     top.axhline(100 * env.tolerance, color="tab:green", linestyle="--", linewidth=0.8, label="tolerance 2 cm")
     top.set(ylabel="distance to target (cm)", yscale="log")
     top.legend(fontsize=7)
-    commands, pressures = torch.tensor(commands), torch.tensor(pressures)
     for i, (name, colour) in enumerate(
         zip(MUSCLE_NAMES, ("tab:blue", "tab:orange", "tab:purple", "tab:red"), strict=True)
     ):
@@ -167,9 +185,13 @@ def plot_reach(path: Path, target: int = 0) -> None:
         bottom.plot(times[1:], pressures[:, i], color=colour, label=name)
     bottom.set(xlabel="time (s)", ylabel="pressure (bar)")
     bottom.legend(fontsize=7, ncol=2)
-    figure.suptitle("PID reference, judged target 0: pressures (lines) and commands (steps)", fontsize=9)
+    figure.suptitle(
+        f"PID reference, judged target {target}: pressures (lines) and commands (steps)", fontsize=9
+    )
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    if path is not None:
+        figure.savefig(path, dpi=110)
+    return figure
 
 
 MUSCLE_NAMES = ("shoulder flexor", "shoulder extensor", "elbow flexor", "elbow extensor")
@@ -204,6 +226,9 @@ def main() -> None:
     parser.add_argument("--figure", action="store_true", help="only draw docs/img/muscle_arm_reach.png")
     args = parser.parse_args()
     if args.figure:
+        import matplotlib
+
+        matplotlib.use("Agg")
         plot_reach(ROOT / "docs" / "img" / "muscle_arm_reach.png")
         return
     seeds = args.seeds[:1] if args.quick else args.seeds

@@ -138,11 +138,9 @@ def tracks(policy: Callable, pairs: int = 8) -> list[torch.Tensor]:
     return [p[: int((p[1:] != p[:-1]).any(-1).sum()) + 1] for p in positions]
 
 
-def plot_tracks(policies: dict[str, Callable], path: Path) -> None:
-    """One panel per policy: the planets, the goal boxes and the tracks of the first 8 judged pairs."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+def plot_tracks(policies: dict[str, Callable], path: Path | None = None, pairs: int = 8):
+    """One panel per policy: the planets, the start and goal boxes and the tracks of the first ``pairs``
+    judged pairs (a dot where each ends); saved to ``path`` if given. Returns the figure."""
     import matplotlib.pyplot as plt
 
     env = judge_env()
@@ -156,7 +154,7 @@ def plot_tracks(policies: dict[str, Callable], path: Path) -> None:
             (layout.goal_low, layout.goal_high, "tab:green"),
         ):
             axis.add_patch(plt.Rectangle(low, high[0] - low[0], high[1] - low[1], fill=False, color=colour))
-        for track in tracks(policy):
+        for track in tracks(policy, pairs):
             axis.plot(track[:, 0], track[:, 1], linewidth=0.9)
             axis.plot(track[-1, 0], track[-1, 1], "k.", markersize=3)
         w = layout.half_width
@@ -164,15 +162,15 @@ def plot_tracks(policies: dict[str, Callable], path: Path) -> None:
         axis.title.set_fontsize(8)
         axis.tick_params(labelsize=6)
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    if path is not None:
+        figure.savefig(path, dpi=110)
+    return figure
 
 
 @torch.no_grad()
-def plot_values(algorithms: dict[str, object], path: Path, points: int = 101) -> None:
-    """max_u Q(x, u) over the map at rest, heading +x, goal (8, 0): one panel per algorithm, planets drawn."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+def plot_values(algorithms: dict[str, object], path: Path | None = None, points: int = 101):
+    """max_u Q(x, u) over the map at rest, heading +x, goal (8, 0): one panel per algorithm, planets drawn;
+    saved to ``path`` if given. Returns the figure."""
     import matplotlib.pyplot as plt
 
     env = judge_env()
@@ -195,7 +193,9 @@ def plot_values(algorithms: dict[str, object], path: Path, points: int = 101) ->
         axis.title.set_fontsize(7)
         axis.tick_params(labelsize=6)
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    if path is not None:
+        figure.savefig(path, dpi=110)
+    return figure
 
 
 def on_grid(policy: Callable, per_dim: int = 3) -> Callable:
@@ -280,6 +280,9 @@ def main() -> None:
     )
     args = parser.parse_args()
     if args.tracks is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
         from rltorch.training import load_run
 
         policies, algorithms = {"straight line": straight_line, "potential field": potential_field}, {}

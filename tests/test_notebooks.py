@@ -45,6 +45,12 @@ TEST_BUDGETS = {
         "MODEL_UPDATES": 150,
     },
     "05_fetch.ipynb": {"TOTAL_STEPS": 400, "EVAL_EVERY": 200, "EVAL_EPISODES": 2},
+    "06_space_and_muscle_arm.ipynb": {
+        "SPACE_STEPS": 1200,
+        "SPACE_EVAL_EVERY": 1200,
+        "EVAL_EPISODES": 4,
+        "ARM_STEPS": 4096,
+    },
 }
 
 
