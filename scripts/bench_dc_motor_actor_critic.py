@@ -89,6 +89,8 @@ def run_seed(seed: int, overrides: list[str], starts: int, start_seed: int = DC_
         "kept_step": int(best["env_steps"]) if best else None,
         "kept_train_s": float(best["train_wall_time_s"]) if best else None,
         "final_success": final.success_rate,
+        "held_evaluations": sum(h.get("success_rate", 0.0) >= 0.9 for h in summary["eval_history"]),
+        "evaluations": len(summary["eval_history"]),
         "success": stats.success_rate,
         "successes": int(stats.success.sum()),
         "starts": starts,
@@ -103,8 +105,8 @@ def table(rows: list[dict], label: str | None = None) -> list[str]:
     lines = [
         f"{first}| seed | env steps | simulated s | training s | eval return | kept policy: env step "
         "(simulated s, training s) | swing-up success | slowest settle s | median offset rad "
-        "| final policy's success |",
-        f"{'|:---' if label else ''}|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| final policy's success | evaluations holding >= 90 % |",
+        f"{'|:---' if label else ''}|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
         slowest = "n/a" if not math.isfinite(row["slowest_s"]) else f"{row['slowest_s']:.2f}"
@@ -112,7 +114,8 @@ def table(rows: list[dict], label: str | None = None) -> list[str]:
             f"{f'| {label} ' if label else ''}| {row['seed']} | {row['env_steps']:,} | {row['simulated_s']:,.0f} | "
             f"{row['train_s']:.1f} | {row['eval_return']:,.0f} | "
             f"{kept(row)} | {row['successes']}/{row['starts']} "
-            f"({row['success'] * 100:.0f} %) | {slowest} | {row['offset']:.3f} | {row['final_success'] * 100:.0f} % |"
+            f"({row['success'] * 100:.0f} %) | {slowest} | {row['offset']:.3f} | {row['final_success'] * 100:.0f} % | "
+            f"{row['held_evaluations']} of {row['evaluations']} |"
         )
     return lines
 
