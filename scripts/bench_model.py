@@ -17,8 +17,9 @@ Learners (``--learners``): ``ddpg`` is ``experiment=pendulum_actor_critic_replay
 actor-critic with the DDPG loss); ``ddpg_dyna`` adds ``model=local_linear`` (half of every minibatch
 imagined), ``ddpg_svg`` the model gradient alone (``model=local_linear model.dyna_ratio=0
 algo.actor_gradient=model``), ``ddpg_svg_dyna`` both, ``ddpg_dyna_mlp`` Dyna with the MLP ensemble.
-On the DC motor, ``cacla`` is ``experiment=dc_motor_actor_critic`` and ``nac`` the natural actor-critic
-on the same preset (untuned); the replay learners there use the Pendulum-v1 settings on
+On the DC motor, ``cacla`` is ``experiment=dc_motor_actor_critic``, ``nac`` the natural actor-critic
+on the same preset (untuned) and ``cacla_svg`` that preset's actor moved along the model gradient
+(``model=local_linear model.dyna_ratio=0 algo.actor_gradient=model``, untuned); the replay learners there use the Pendulum-v1 settings on
 ``env=dc_motor_pendulum`` (untuned: a skeleton, not a tuned comparison).
 """
 
@@ -66,6 +67,12 @@ PRESETS = {
     },
     ("dc_motor", "cacla"): ["experiment=dc_motor_actor_critic"],
     ("dc_motor", "nac"): ["experiment=dc_motor_actor_critic", "algo=nac", "algo.optimizer=adam"],
+    ("dc_motor", "cacla_svg"): [
+        "experiment=dc_motor_actor_critic",
+        "model=local_linear",
+        "model.dyna_ratio=0",
+        "algo.actor_gradient=model",
+    ],
 }
 NAMES = {
     "ddpg": "replay actor-critic (DDPG)",
@@ -75,6 +82,7 @@ NAMES = {
     "ddpg_dyna_mlp": "DDPG + Dyna (MLP ensemble)",
     "cacla": "CACLA (online, dc_motor_actor_critic)",
     "nac": "natural actor-critic (online)",
+    "cacla_svg": "CACLA + model gradient (local linear, online)",
 }
 
 

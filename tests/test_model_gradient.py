@@ -147,4 +147,76 @@ def test_the_option_exists_only_for_the_actor_critics_moved_along_dq_du():
     with pytest.raises(ConfigCompositionException, match="actor_gradient"):
         compose_config(["algo=approx_q", "algo.actor_gradient=model"])
     with pytest.raises(ConfigCompositionException, match="actor_gradient"):
-        compose_config(["experiment=pendulum_actor_critic", "algo.actor_gradient=model"])
+        compose_config(["experiment=pendulum_actor_critic", "algo=nac", "algo.actor_gradient=model"])
+
+
+ONLINE = ["experiment=pendulum_actor_critic", "env=pendulum", "env.num_envs=4", "algo.frames_per_batch=16"]
+ONLINE += ["logger=quiet", "algo.actor_gradient=model", "model.dyna_ratio=0"]
+
+
+def test_the_online_actor_critic_climbs_the_value_gradient_through_the_exact_model(float64):
+    """algo=actor_critic with algo.actor_gradient=model: L_actor = -mean Q_f(x, h(x)) with
+    Q_f = s r + gamma V(x') and (x', r) from TorchPendulumEnv.dynamics itself, so the actor's gradient
+    is -mean dQ_f/du dh/dvartheta of that independent formula at u = h(x); the critic gets none (its
+    TD step is the rule's), and the CACLA rule is not what moves the actor."""
+    algorithm = build_parts(compose_config([*ONLINE, "model=exact"]), env_seed=0).algorithm.double()
+    loss = algorithm.loss
+    assert loss.lookahead is not None and loss.lookahead.reward_scale == algorithm.reward_scale
+    generator = torch.Generator().manual_seed(5)
+    with torch.no_grad():
+        for parameter in [*algorithm.actor.parameters(), *algorithm.critic.parameters()]:
+            parameter.copy_(torch.randn(parameter.shape, generator=generator, dtype=torch.float64))
+    space, env = TorchPendulumEnv.state_space(), TorchPendulumEnv(batch_size=1)
+
+    def independent(z: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        next_state, reward = env.dynamics(space.from_observation(z), u)
+        return algorithm.reward_scale * reward + algorithm.gamma * algorithm.critic.module(
+            space.to_observation(next_state)
+        )
+
+    z = space.to_observation(pendulum_states(64, 4))
+    action = algorithm.actor.module(z)
+    assert torch.allclose(loss.lookahead(z, action), independent(z, action), rtol=0, atol=1e-10)
+    algorithm.zero_grad(set_to_none=True)
+    loss.model_actor_loss(z, z).backward()
+    leaf = action.detach().requires_grad_(True)
+    (gradient_at_u,) = torch.autograd.grad(independent(z, leaf).sum(), leaf)
+    parameters = list(algorithm.actor.parameters())
+    expected = torch.autograd.grad(action, parameters, grad_outputs=-gradient_at_u / z.shape[0])
+    assert any(want.abs().max() > 1e-3 for want in expected)
+    for parameter, want in zip(parameters, expected, strict=True):
+        assert torch.allclose(parameter.grad, want, rtol=1e-9, atol=1e-12)
+    assert all(p.grad is None for p in algorithm.critic.parameters())
+    rule = loss.actor_loss(z, action + 0.1, torch.ones(64, dtype=torch.float64))
+    (rule_gradient,) = torch.autograd.grad(rule, parameters[0])
+    assert not torch.allclose(rule_gradient, parameters[0].grad)
+
+
+@pytest.mark.parametrize("model", ["local_linear", "mlp_ensemble"])
+def test_an_online_run_learns_its_model_from_each_batch_and_takes_the_model_gradient(tmp_path, model):
+    """The online batch ([copies, steps], TD(lambda)) trains the learned model (flattened); the run logs
+    the model's held-out one-step errors (logger=csv) and ends without diverging."""
+    overrides = [*ONLINE, f"model={model}", "train.total_steps=512", "eval.every=0", "logger=csv"]
+    summary = train(compose_config([*overrides, "logger.scalars_every=128"]), tmp_path / "run")
+    assert summary["env_steps"] == 512 and not summary["diverged"]
+    scalars = tmp_path / "run" / "csv" / "scalars" / "model"
+    for name in ("observation_rmse", "reward_rmse"):
+        rows = [line.split(",") for line in (scalars / f"{name}.csv").read_text().split()]
+        assert len(rows) >= 2 and all(0 <= float(value) < 1e3 for _, value in rows), rows
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (
+            ["model=exact", "model.dyna_ratio=0.5"],
+            r"or the online actor-critic with the model gradient alone",
+        ),
+        (["model=exact", "algo.actor_rule=cacla_var"], r"algo.actor_rule=cacla_var repeats"),
+    ],
+)
+def test_an_online_learner_takes_the_model_gradient_alone(tmp_path, overrides, message):
+    """Imagined transitions need a replay buffer; CACLA+Var's repeated rule steps and the model gradient
+    exclude each other: one ConfigError each."""
+    with pytest.raises(ConfigError, match=message):
+        train(compose_config([*ONLINE, *overrides]), tmp_path / "run")

@@ -4,7 +4,9 @@ Every collector batch (``frames_per_batch`` steps over ``env.num_envs`` copies) 
 once, as the deck's loop does: Delta_k from the critic, one critic step and one actor step
 (CACLA+Var: ceil(Delta_k / sqrt(var_k)) actor steps) with their own learning rates, all copies in
 one tensor op. ``env.num_envs=1 algo.frames_per_batch=1`` with ``algo.optimizer=sgd`` is the
-lecture's algorithm exactly.
+lecture's algorithm exactly. ``algo.actor_gradient=model`` with a ``model=`` (``model.dyna_ratio=0``)
+moves the actor along the value gradient through the model instead of the actor rule (SVG(1),
+:mod:`rltorch.objectives.model_gradient`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from rltorch.algorithms.base import Algorithm
 from rltorch.algorithms.networks import build_actor, build_state_value
 from rltorch.algorithms.optim import make_optimizer, optimizer_step
 from rltorch.choices import ACTOR_RULES, ESTIMATORS, OPTIMIZERS, UPDATES
-from rltorch.errors import check_choice, check_positive
+from rltorch.errors import ConfigError, check_choice, check_positive
 from rltorch.exploration import EpsilonSchedule, GaussianExploration
 from rltorch.objectives.actor_critic import ActorCriticLoss
 
@@ -100,12 +102,20 @@ class GaussianActorCritic(Algorithm):
         observation = self.network_observation(observation)
         return self.loss.value(observation), self.actor.module(observation)
 
+    def model_gradient_value(self):
+        return self.critic.module
+
 
 class ActorCritic(GaussianActorCritic):
     """Actor h(x; vartheta) (``actor`` group), critic V(x; theta) (``approximator`` group)."""
 
     def __init__(self, cfg, info):
         check_choice(cfg.algo.actor_rule, "algo.actor_rule", ACTOR_RULES)
+        if cfg.algo.get("actor_gradient") == "model" and cfg.algo.actor_rule == "cacla_var":
+            raise ConfigError(
+                "algo.actor_gradient=model replaces the actor rule, and algo.actor_rule=cacla_var repeats "
+                "that rule's steps: use algo.actor_rule=cacla (or deck) with the model gradient"
+            )
         super().__init__(cfg, info)
         self.actor_optimizer = make_optimizer(
             cfg.algo.optimizer, self.actor_parameters, check_positive(cfg.algo.actor_lr, "algo.actor_lr")
@@ -120,13 +130,20 @@ class ActorCritic(GaussianActorCritic):
         }
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
+        """One critic and one actor step on the batch; under the model gradient the actor steps first,
+        since its loss reads the critic (V(f(x, h(x)))) as the batch found it."""
         out = self.loss(data)
+        if self.loss.lookahead is not None:
+            actor_norm = optimizer_step(
+                self.actor_optimizer, out["loss_actor"], self.actor_parameters, self.grad_clip
+            )
         critic_norm = optimizer_step(
             self.critic_optimizer, out["loss_critic"], self.critic_parameters, self.grad_clip
         )
-        actor_norm = optimizer_step(
-            self.actor_optimizer, out["loss_actor"], self.actor_parameters, self.grad_clip
-        )
+        if self.loss.lookahead is None:
+            actor_norm = optimizer_step(
+                self.actor_optimizer, out["loss_actor"], self.actor_parameters, self.grad_clip
+            )
         stats = {key: value.detach() for key, value in out.items()}
         if self.loss.actor_rule == "cacla_var":
             delta = data.get("advantage").squeeze(-1)

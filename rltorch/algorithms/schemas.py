@@ -253,6 +253,9 @@ class ActorCriticConfig(LearnerConfig):
     var_beta: float = setting(0.001, UNIT)  # CACLA+Var: var <- (1 - beta) var + beta Delta^2
     var_init: float = setting(1.0, POSITIVE)  # CACLA+Var: var_0
     max_repeats: int = setting(20, AT_LEAST_1)  # CACLA+Var: cap on ceil(Delta / sqrt(var)) per update
+    actor_gradient: str = setting(
+        "critic", choices=choices.ACTOR_GRADIENTS
+    )  # critic (the actor rule on the critic's TD error) | model (SVG(1): the actor climbs s r + gamma V(f(x, h(x))) through model=, with model.dyna_ratio=0)
     exploration: SigmaConfig = field(default_factory=SigmaConfig)
 
 

@@ -35,10 +35,12 @@ def build_dyna(cfg_model, info, algorithm, name: str) -> Dyna | None:
     ConfigError where the learner or the env cannot take one."""
     if cfg_model is None:
         return None
-    if algorithm.replay_buffer is None or algorithm.discrete_actions:
+    model_gradient_alone = algorithm.actor_gradient == "model" and float(cfg_model.dyna_ratio) == 0.0
+    if algorithm.discrete_actions or (algorithm.replay_buffer is None and not model_gradient_alone):
         raise ConfigError(
             f"model={cfg_model.name} needs a continuous-action replay learner (algo=actor_critic_replay or "
-            f"algo=sac); algo={name} is not one"
+            f"algo=sac), or the online actor-critic with the model gradient alone (algo=actor_critic "
+            f"algo.actor_gradient=model model.dyna_ratio=0); algo={name} is not one"
         )
     if info.goal_dim:
         raise ConfigError(
@@ -128,7 +130,9 @@ class Dyna(nn.Module):
         self.rows = [0, 0]  # (imagined, all) rows of the minibatches since the last scalars()
 
     def _arrays(self, data: TensorDictBase):
+        """(z, u, z', r) of the transitions, flattened to [B, ..] (an online batch is [copies, steps])."""
         key = self.observation_key
+        data = data.reshape(-1)
         return (
             data.get(key),
             data.get("action"),

@@ -17,6 +17,11 @@ one SGD step with rate alpha on each loss is the deck's update:
   [Delta_k > 0] repeated ceil(Delta_k / sqrt(var_k)) times with
   var_{k+1} = (1 - beta) var_k + beta Delta_k^2 (:meth:`repeats`).
 
+With a ``lookahead`` (``algo.actor_gradient=model``, :mod:`rltorch.objectives.model_gradient`) the
+actor rule gives way to the value gradient through a model of the system (SVG(1)):
+L_actor = -mean_k Q_f(x_k, h(x_k)), Q_f(x, u) = s r_f(x, u) + gamma V(f(x, u)), the critic and the
+model held fixed, so vartheta moves along dQ_f/du dh/dvartheta.
+
 ``estimator="td_lambda"`` replaces y_k by TorchRL's TD(lambda) return over the time dimension
 of the batch (``vec_td_lambda_return_estimate``), Delta_k = y_k - V(x_k).
 h is the actor's mean before clipping (:meth:`LinearPolicy.unclipped`), so the regression
@@ -37,7 +42,7 @@ from torchrl.objectives.value.functional import vec_td_lambda_return_estimate
 from rltorch.approximators.heads import LinearPolicy, LinearV
 from rltorch.choices import ACTOR_RULES, ESTIMATORS, UPDATES
 from rltorch.errors import ConfigError, check_choice, check_discount, check_positive, check_probability
-from rltorch.objectives.functional import averaging_loss, standard_loss, td_target
+from rltorch.objectives.functional import averaging_loss, held_fixed, standard_loss, td_target
 
 
 class ActorCriticLoss(LossModule):
@@ -109,6 +114,7 @@ class ActorCriticLoss(LossModule):
         self.critic_network = critic_network
         self.register_buffer("var", torch.tensor(check_positive(var_init, "var_init")))
         self.set_keys(observation=actor_network.in_keys[0])
+        self.lookahead = None  # a ModelActionValue under algo.actor_gradient=model
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -181,6 +187,15 @@ class ActorCriticLoss(LossModule):
         squared = (action.detach().to(mean.dtype) - mean).pow(2).sum(-1)
         return (0.5 * weight.detach() * squared).mean()
 
+    def model_actor_loss(self, observation: torch.Tensor, model_observation: torch.Tensor) -> torch.Tensor:
+        """-mean_k Q_f(x_k, h(x_k)) through the ``lookahead`` (``observation``: what the actor reads,
+        ``model_observation``: what the model reads); no gradient into the critic or the model."""
+        flat = observation.reshape(-1, observation.shape[-1])
+        action = self.actor_network.module(flat)
+        with held_fixed(self.critic_network, *self.lookahead.modules()):
+            q = self.lookahead(model_observation.reshape(-1, model_observation.shape[-1]), action)
+        return -q.mean()
+
     def actor_weight(self, delta: torch.Tensor) -> torch.Tensor:
         """w_k of the first actor step: Delta_k (deck) or [Delta_k > 0] (cacla, cacla_var)."""
         if self.actor_rule == "deck":
@@ -207,7 +222,10 @@ class ActorCriticLoss(LossModule):
         delta = (target - value).detach()
         tensordict.set(keys.advantage, delta.unsqueeze(-1))
         loss_critic = self.critic_loss(observation, target, value).mean()
-        loss_actor = self.actor_loss(observation, action, self.actor_weight(delta))
+        if self.lookahead is None:
+            loss_actor = self.actor_loss(observation, action, self.actor_weight(delta))
+        else:
+            loss_actor = self.model_actor_loss(observation, tensordict.get(self.lookahead.observation_key))
         return TensorDict(
             loss_critic=loss_critic,
             loss_actor=loss_actor,
