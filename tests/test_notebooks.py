@@ -43,6 +43,11 @@ TEST_BUDGETS = {
         "REPLAY_STEPS": 400,
         "CASCADE_STEPS": 10_240,
         "MODEL_UPDATES": 150,
+        "VARIANT_STEPS": 300,
+        "VARIANT_EVAL_EVERY": 150,
+        "DC_VARIANT_STEPS": 8192,
+        "DC_VARIANT_EVAL_EVERY": 4096,
+        "VARIANT_EVAL_EPISODES": 2,
     },
     "05_fetch.ipynb": {"TOTAL_STEPS": 400, "EVAL_EVERY": 200, "EVAL_EPISODES": 2},
     "06_space_and_muscle_arm.ipynb": {
