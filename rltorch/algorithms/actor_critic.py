@@ -130,20 +130,15 @@ class ActorCritic(GaussianActorCritic):
         }
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
-        """One critic and one actor step on the batch; under the model gradient the actor steps first,
-        since its loss reads the critic (V(f(x, h(x)))) as the batch found it."""
+        """One actor and one critic step on the batch, both from the critic as the batch found it (the
+        actor first: under the model gradient its loss reads V(f(x, h(x))); the rule's does not)."""
         out = self.loss(data)
-        if self.loss.lookahead is not None:
-            actor_norm = optimizer_step(
-                self.actor_optimizer, out["loss_actor"], self.actor_parameters, self.grad_clip
-            )
+        actor_norm = optimizer_step(
+            self.actor_optimizer, out["loss_actor"], self.actor_parameters, self.grad_clip
+        )
         critic_norm = optimizer_step(
             self.critic_optimizer, out["loss_critic"], self.critic_parameters, self.grad_clip
         )
-        if self.loss.lookahead is None:
-            actor_norm = optimizer_step(
-                self.actor_optimizer, out["loss_actor"], self.actor_parameters, self.grad_clip
-            )
         stats = {key: value.detach() for key, value in out.items()}
         if self.loss.actor_rule == "cacla_var":
             delta = data.get("advantage").squeeze(-1)
