@@ -280,6 +280,58 @@ def worker_sb3(seed: int, max_steps: int) -> dict:
     }
 
 
+def time_update(cfg, precision: str = "fp32", repeats: int = 200) -> tuple[float, float]:
+    """Seconds per HER sample + relabel and per ``algorithm.update`` of one batch, after 5 collector
+    batches of the acting policy and 20 warm-up updates (one torch thread)."""
+    from torchrl.collectors import Collector
+
+    from rltorch.algorithms import build_algorithm
+    from rltorch.envs.build import build_env, env_info
+
+    env = build_env(cfg.env, seed=0, discrete=False)
+    algorithm = build_algorithm(cfg, env_info(cfg.env, env))
+    algorithm.precision = precision  # set after the build: timed even where training refuses bf16
+    frames = int(cfg.algo.frames_per_batch)  # whole episodes per copy, as HER needs
+    collector = Collector(env, algorithm.acting_policy, frames_per_batch=frames, total_frames=5 * frames)
+    for batch in collector:
+        algorithm.replay_buffer.extend(algorithm.transitions(batch))
+    collector.shutdown()
+    buffer = algorithm.replay_buffer
+    with algorithm.update_precision():
+        for _ in range(20):
+            algorithm.update(algorithm.prepare(buffer.sample()))
+        began = time.perf_counter()
+        for _ in range(repeats):
+            buffer.sample()
+        sample = (time.perf_counter() - began) / repeats
+        batch = algorithm.prepare(buffer.sample())
+        began = time.perf_counter()
+        for _ in range(repeats):
+            algorithm.update(batch)
+        update = (time.perf_counter() - began) / repeats
+    env.close()
+    return sample, update
+
+
+def update_precision() -> None:
+    """FetchPush's update (batch 512, 3 x 256) in float32 and under ``train.precision=bf16``, side by side."""
+    import torch
+
+    from rltorch.algorithms.base import has_native_bf16
+    from rltorch.training import compose_config
+
+    torch.set_num_threads(1)
+    cfg = compose_config(["experiment=fetch_push", "logger=quiet"])
+    native = has_native_bf16("cpu")
+    print(f"CPU: {torch.backends.cpu.get_cpu_capability()}, bfloat16 matrix units: {native}; one thread\n")
+    print("| train.precision | ms per update | x float32's speed |\n|---|---:|---:|")
+    full = time_update(cfg, "fp32", repeats=100)[1]
+    mixed = time_update(cfg, "bf16", repeats=100 if native else 5)[1]
+    print(f"| fp32 | {full * 1e3:.2f} | 1.00 |")
+    label = "bf16" if native else "bf16 (emulated: training refuses it on this CPU)"
+    print(f"| {label} | {mixed * 1e3:.2f} | {full / mixed:.2f} |")
+
+
 def throughput() -> None:
     """Env steps/s and updates/s, each measured alone in this process (one torch thread)."""
     import gymnasium as gym
@@ -385,25 +437,7 @@ def throughput() -> None:
                 f"algo.batch_size={batch_size}",
             ]
         )
-        env = build_env(cfg.env, seed=0, discrete=False)
-        algorithm = build_algorithm(cfg, env_info(cfg.env, env))
-        frames = int(cfg.algo.frames_per_batch)  # whole episodes per copy, as HER needs
-        collector = Collector(env, algorithm.acting_policy, frames_per_batch=frames, total_frames=5 * frames)
-        for batch in collector:
-            algorithm.replay_buffer.extend(algorithm.transitions(batch))
-        collector.shutdown()
-        buffer = algorithm.replay_buffer
-        for _ in range(20):
-            algorithm.update(algorithm.prepare(buffer.sample()))
-        began = time.perf_counter()
-        for _ in range(200):
-            buffer.sample()
-        sample = (time.perf_counter() - began) / 200
-        batch = algorithm.prepare(buffer.sample())
-        began = time.perf_counter()
-        for _ in range(200):
-            algorithm.update(batch)
-        update = (time.perf_counter() - began) / 200
+        sample, update = time_update(cfg)
         rows.append(
             (
                 f"{experiment}: HER sample (batch {batch_size}), then DDPG update with {hidden} networks: updates/s",
@@ -416,7 +450,6 @@ def throughput() -> None:
                 f"{sample * 1e3:.2f} / {update * 1e3:.2f}",
             )
         )
-        env.close()
     print("| what | per second |\n|---|---:|")
     for label, value in rows:
         print(f"| {label} | {value if isinstance(value, str) else f'{value:,.0f}'} |")
@@ -435,6 +468,11 @@ def main() -> None:
     )
     parser.add_argument("--max-steps", type=int, default=0, help="per-learner cap (0: the learner's default)")
     parser.add_argument("--throughput", action="store_true", help="print the throughput table instead")
+    parser.add_argument(
+        "--update-precision",
+        action="store_true",
+        help="time FetchPush's update in fp32 and bf16 (train.precision) instead",
+    )
     parser.add_argument("--push", action="store_true", help="FetchPush-v4 for --minutes per seed instead")
     parser.add_argument("--minutes", type=float, default=60.0, help="--push: wall-time budget per seed")
     parser.add_argument(
@@ -470,6 +508,9 @@ def main() -> None:
     print(f"command: python {' '.join(sys.argv)}")
     if args.throughput:
         throughput()
+        return
+    if args.update_precision:
+        update_precision()
         return
     if args.judge:
         judge_runs(args.judge, args.goals, args.best)

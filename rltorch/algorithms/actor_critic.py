@@ -109,6 +109,8 @@ class GaussianActorCritic(Algorithm):
 class ActorCritic(GaussianActorCritic):
     """Actor h(x; vartheta) (``actor`` group), critic V(x; theta) (``approximator`` group)."""
 
+    mixed_precision = True
+
     def __init__(self, cfg, info):
         check_choice(cfg.algo.actor_rule, "algo.actor_rule", ACTOR_RULES)
         if cfg.algo.get("actor_gradient") == "model" and cfg.algo.actor_rule == "cacla_var":

@@ -35,6 +35,7 @@ class ReplayActorCritic(Algorithm):
     """Q-critic (``approximator`` group on [x, u]) and actor (``actor`` group), DDPG / TD3 losses."""
 
     discrete_actions = False
+    mixed_precision = True
     uses_actor = True
     surface_labels = ("critic Q(x, h(x))", "actor h(x)")
 

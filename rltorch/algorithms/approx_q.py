@@ -105,6 +105,7 @@ class ApproxQ(Algorithm):
     """Epsilon-greedy acting in Q(x, .; theta), replayed minibatch updates of :class:`ApproxQLoss`."""
 
     discrete_actions = True
+    mixed_precision = True
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)

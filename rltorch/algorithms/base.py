@@ -34,6 +34,15 @@ from rltorch.errors import ConfigError, check_discount, check_positive
 from rltorch.settings import validate
 
 
+def has_native_bf16(device: str) -> bool:
+    """Whether ``device`` multiplies bfloat16 matrices in hardware: AVX512-BF16 or AMX on a CPU (2.9 x
+    float32's speed for FetchPush's 3 x 256 update on a Zen 5 core; an AVX2 CPU emulates them at
+    1/70 of float32's), or a GPU with bfloat16 support."""
+    if device.startswith("cuda"):
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+
+
 class Algorithm(nn.Module):
     """Base class: subclasses set the policies, networks, optimizers and ``update``."""
 
@@ -45,6 +54,7 @@ class Algorithm(nn.Module):
     )
     step_name: ClassVar[str] = "step"  # what one unit is called in titles ("sweep" for a planner)
     surface_labels: ClassVar[tuple[str, str]] = ("max_u Q(x, u)", "greedy u")  # value_and_action's panels
+    mixed_precision: ClassVar[bool] = False  # its update runs under train.precision=bf16 (network learners)
 
     acting_policy: nn.Module
     eval_policy: nn.Module
@@ -62,6 +72,9 @@ class Algorithm(nn.Module):
         if not self.uses_actor and cfg.get("actor") is not None:
             raise ConfigError(f"algo={algo.name!r} has no actor; drop actor={cfg.actor.name}")
         self.info = info
+        self.precision = cfg.train.get("precision", "fp32")
+        if self.precision != "fp32":
+            self._check_precision(algo.name, str(cfg.train.get("device", "cpu")))
         self.exploration = None  # set by learners that explore with a schedule
         self.dyna = None  # a model of the system and its imagined transitions (``model=``, attach_model)
         self.actor_gradient = algo.get("actor_gradient", "critic")  # critic | model (SVG(1), attach_model)
@@ -182,6 +195,28 @@ class Algorithm(nn.Module):
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
         raise NotImplementedError
+
+    def _check_precision(self, name: str, device: str) -> None:
+        if not self.mixed_precision:
+            from rltorch.algorithms import algorithm_class
+
+            takes = [n for n in ALGORITHMS if algorithm_class(n).mixed_precision]
+            raise ConfigError(
+                f"train.precision={self.precision} is for the network learners ({', '.join(takes)}); "
+                f"algo={name} takes train.precision=fp32"
+            )
+        if not has_native_bf16(device):
+            raise ConfigError(
+                f"train.precision=bf16 needs bfloat16 matrix units (AVX512-BF16 or AMX on a CPU, a bf16 "
+                f"GPU); this {device} ({torch.backends.cpu.get_cpu_capability()}) emulates bfloat16 at "
+                "tens of times the cost of float32: use train.precision=fp32"
+            )
+
+    def update_precision(self):
+        """The context ``update`` runs in: ``torch.autocast`` to bfloat16 under ``train.precision=bf16``
+        (matrix products in bfloat16 with float32 accumulation, losses and weights in float32)."""
+        device = next(self.parameters(), torch.empty(0)).device.type
+        return torch.autocast(device, dtype=torch.bfloat16, enabled=self.precision == "bf16")
 
     # -- the run's length and what it shows -----------------------------------------------------
     def budget(self, cfg) -> int:

@@ -243,6 +243,7 @@ class SAC(Algorithm):
     [x, u]) and the entropy temperature, from a replay buffer."""
 
     discrete_actions = False
+    mixed_precision = True
     uses_actor = True
     surface_labels = ("critic Q(x, mean u)", "mean action")
 

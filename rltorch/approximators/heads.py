@@ -65,6 +65,11 @@ class LinearHead(nn.Module):
             self.theta.copy_(theta)
 
     def head(self, phi: torch.Tensor) -> torch.Tensor:
+        """phi^T theta, always in float32 or wider: under ``train.precision=bf16`` the features are
+        bfloat16 but the outputs keep their resolution (bfloat16 would round Q = -20 to 0.125)."""
+        if torch.is_autocast_enabled(phi.device.type):
+            with torch.autocast(phi.device.type, enabled=False):
+                return self.head(phi.to(self.theta.dtype))
         theta = self.theta
         if phi.shape[-1] != theta.shape[-2]:
             raise ConfigError(f"features have {phi.shape[-1]} entries but theta expects {self.num_features}")

@@ -292,6 +292,9 @@ class TrainConfig:
     device: str = setting(
         "cpu", free_text=True
     )  # torch device of the networks and the collector (checked against torch)
+    precision: str = setting(
+        "fp32", choices=choices.PRECISIONS
+    )  # fp32 | bf16: the updates' matrix products in bfloat16 (torch.autocast; weights, optimizer states, acting and evaluation stay float32); network learners only
 
 
 @dataclass

@@ -192,7 +192,9 @@ class Trainer:
         buffer = algorithm.replay_buffer
         sums: dict[str, torch.Tensor] = {}
         for _ in range(count):
-            stats = algorithm.update(algorithm.prepare(buffer.sample() if buffer is not None else data))
+            batch = algorithm.prepare(buffer.sample() if buffer is not None else data)
+            with algorithm.update_precision():
+                stats = algorithm.update(batch)
             for key, value in stats.items():
                 value = value.detach()
                 sums[key] = sums[key] + value if key in sums else value
