@@ -3,6 +3,7 @@
     python scripts/bench_memory.py                                   # online (5M env steps) and replay (300k)
     python scripts/bench_memory.py --runs fetch_push --steps 1000000  # FetchPush + HER, 1M-transition buffer
     python scripts/bench_memory.py --runs replay --steps 300000 --every 25000
+    python scripts/bench_memory.py --runs fetch_push --override algo.updates_per_step=0.02  # 1/10 of the updates
 
 Each run trains its preset in this process (``logger=quiet``, checkpoints every quarter of the run,
 one thread) and samples, every ``--every`` env steps at a batch boundary: the process's resident
@@ -43,6 +44,26 @@ def resident_mib() -> float:
         return int(statm.read().split()[1]) * PAGE / 2**20
 
 
+def children_mib() -> float:
+    """Resident set of this process's descendants (an async collector's worker, its env processes)."""
+    total, stack = 0.0, [os.getpid()]
+    while stack:
+        pid = stack.pop()
+        try:
+            with open(f"/proc/{pid}/task/{pid}/children") as children:
+                kids = [int(k) for k in children.read().split()]
+        except OSError:
+            continue
+        for kid in kids:
+            try:
+                with open(f"/proc/{kid}/statm") as statm:
+                    total += int(statm.read().split()[1]) * PAGE / 2**20
+            except OSError:
+                continue
+            stack.append(kid)
+    return total
+
+
 def buffer_bytes(buffer) -> tuple[int, int, int, int]:
     """(stored transitions, bytes the storage's tensors hold, capacity, bytes of one transition) of a
     TorchRL replay buffer; TorchRL's lazy storage allocates all of its capacity at the first write."""
@@ -60,7 +81,7 @@ def directory_mib(path: Path) -> float:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) / 2**20
 
 
-def run(name: str, steps: int, every: int) -> list[str]:
+def run(name: str, steps: int, every: int, extra: list[str]) -> list[str]:
     import torch
 
     from rltorch.training import compose_config, train
@@ -74,10 +95,11 @@ def run(name: str, steps: int, every: int) -> list[str]:
             f"train.total_steps={steps}",
             f"checkpoint.every={max(steps // 4, 1)}",
             "train.num_threads=1",
+            *extra,
         ]
     )
     torch.set_num_threads(1)
-    samples: list[tuple[int, float, tuple | None, float]] = []
+    samples: list[tuple[int, float, tuple | None, float, float]] = []
     advance = trainer_module.Trainer.advance
     start = time.perf_counter()
 
@@ -92,6 +114,7 @@ def run(name: str, steps: int, every: int) -> list[str]:
                     resident_mib(),
                     None if buffer is None else buffer_bytes(buffer),
                     time.perf_counter() - start,
+                    children_mib(),
                 )
             )
 
@@ -104,15 +127,15 @@ def run(name: str, steps: int, every: int) -> list[str]:
     finally:
         trainer_module.Trainer.advance = advance
     lines = [
-        f"### {name}: {' '.join(overrides) or 'the main job'}, {steps:,} env steps",
+        f"### {name}: {' '.join([*overrides, *extra]) or 'the main job'}, {steps:,} env steps",
         "",
-        "| env steps | resident MiB | buffer: transitions stored | buffer storage MiB | s |",
-        "|---:|---:|---:|---:|---:|",
+        "| env steps | resident MiB | worker processes MiB | buffer: transitions stored | buffer storage MiB | s |",
+        "|---:|---:|---:|---:|---:|---:|",
     ]
-    for env_steps, rss, held, seconds in samples:
+    for env_steps, rss, held, seconds, workers in samples:
         stored = "-" if held is None else f"{held[0]:,}"
         mib = "-" if held is None else f"{held[1] / 2**20:.1f}"
-        lines.append(f"| {env_steps:,} | {rss:.0f} | {stored} | {mib} | {seconds:.0f} |")
+        lines.append(f"| {env_steps:,} | {rss:.0f} | {workers:.0f} | {stored} | {mib} | {seconds:.0f} |")
     warm = [s for s in samples if s[0] >= steps // 4]  # after the first checkpoint, surfaces and imports
     full = [s for s in warm if s[2] is not None and s[2][0] >= s[2][2]]
     base = full[0] if full else (warm or samples)[0]
@@ -123,6 +146,11 @@ def run(name: str, steps: int, every: int) -> list[str]:
         "",
         f"Resident set {what}: {base[1]:.0f} MiB, at the end {end[1]:.0f} MiB: {growth:+.1f} % (bound < 2 %).",
     ]
+    if base[4] > 0:
+        worker_growth = (end[4] - base[4]) / base[4] * 100
+        lines.append(
+            f"Worker processes {what}: {base[4]:.0f} MiB, at the end {end[4]:.0f} MiB: {worker_growth:+.1f} %."
+        )
     if end[2] is not None:
         stored, held, capacity, one = end[2]
         lines.append(
@@ -143,12 +171,15 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--every", type=int, default=0, help="env steps between samples (0: a twentieth of the run)"
     )
+    parser.add_argument(
+        "--override", nargs="*", default=[], help="config overrides added to every run (key=value)"
+    )
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "bench_memory.md")
     args = parser.parse_args(argv)
     out = [f"# Memory (`python scripts/bench_memory.py {' '.join(sys.argv[1:])}`)", ""]
     for name in args.runs:
         steps = args.steps or RUNS[name][1]
-        lines = run(name, steps, args.every or max(steps // 20, 1))
+        lines = run(name, steps, args.every or max(steps // 20, 1), args.override)
         print("\n".join(lines), "\n", flush=True)
         out += [*lines, ""]
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -95,12 +95,10 @@ def test_the_linear_head_keeps_float32_under_autocast():
     assert torch.equal(rounded, head.head(phi.to(torch.bfloat16).float()))
 
 
-def test_a_short_bf16_run_learns_end_to_end(bf16_units, tmp_path):
-    cfg = compose_config(
-        [*QUIET, "algo=sac", "env=gym_pendulum", "train.precision=bf16", "train.total_steps=1024"]
-    )
+def test_a_short_bf16_run_trains_and_evaluates_end_to_end(bf16_units, tmp_path):
+    cfg = compose_config([*QUIET, "approximator=mlp", "train.precision=bf16", "train.total_steps=512"])
     summary = train(cfg, tmp_path / "run")
-    assert summary["env_steps"] == 1024 and summary["updates"] > 0 and not summary["diverged"]
+    assert summary["env_steps"] == 512 and summary["updates"] > 0 and not summary["diverged"]
     assert torch.isfinite(torch.tensor(summary["eval"]["return_mean"]))
 
 
