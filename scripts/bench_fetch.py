@@ -19,7 +19,10 @@ networks), ``q_her`` = ``experiment=fetch_reach_q`` (approximate Q-learning, 81 
 rl-zoo's TimeFeatureWrapper is left out, sb3-contrib is not installed). SB3 needs the ``bench``
 extra. ``--push`` trains ``experiment=fetch_push`` for ``--minutes`` (60) per seed and prints its success
 curve and the final policy's success on 100 unseen goals; ``--judge RUN_DIR ... [--goals N] [--best]``
-judges trained Fetch runs on N unseen goals (reset seeds 50,000 on). ``--throughput`` prints env steps/s (raw gymnasium, the TorchRL env in one process and in
+judges trained Fetch runs on N unseen goals (reset seeds 50,000 on); ``--push-peers [rltorch sb3_sac
+sb3_tqc] --minutes M --goals N`` trains FetchPush-v4 for M training minutes per run with each peer
+(rl-zoo's FetchPush settings for SB3 SAC and sb3-contrib TQC, both with HER) and prints success
+against minutes and the judged success on N unseen goals. ``--throughput`` prints env steps/s (raw gymnasium, the TorchRL env in one process and in
 worker processes, through the training collector) and updates/s at batch 256.
 """
 
@@ -280,6 +283,162 @@ def worker_sb3(seed: int, max_steps: int) -> dict:
     }
 
 
+PUSH_PEERS = {
+    "rltorch": "rltorch DDPG + HER, 3 x 256, batch 512 (experiment=fetch_push)",
+    "sb3_sac": "SB3 SAC + HerReplayBuffer (rl-zoo FetchPush settings)",
+    "sb3_tqc": "sb3-contrib TQC + HerReplayBuffer (rl-zoo FetchPush settings)",
+}
+PUSH_EVAL_MINUTES = 2.0  # the SB3 peers' evaluation period in training minutes (rltorch: eval.every)
+
+
+def push_peer_rltorch(seed: int, minutes: float, out: Path) -> dict:
+    """``experiment=fetch_push`` for ``minutes`` of training (its own evaluation: 20 fixed goals
+    every 10,000 env steps, stop at 0.95)."""
+    import torch
+
+    from rltorch.training import compose_config, load_run, train
+
+    torch.set_num_threads(1)
+    cfg = compose_config(
+        [
+            "experiment=fetch_push",
+            f"seed={seed}",
+            f"train.time_limit_s={minutes * 60}",
+            f"train.stop_success_rate={THRESHOLD}",
+            "logger=quiet",
+        ]
+    )
+    summary = train(cfg, out)
+    _, parts = load_run(out)
+    curve = [
+        (h["env_steps"], h["train_wall_time_s"] / 60, h["success_rate"]) for h in summary["eval_history"]
+    ]
+    return {
+        "curve": curve,
+        "env_steps": summary["env_steps"],
+        "updates": summary["updates"],
+        "act": rltorch_actor(parts),
+    }
+
+
+def push_peer_sb3(learner: str, seed: int, minutes: float) -> dict:
+    """SB3 SAC or sb3-contrib TQC with HER and rl-zoo's FetchPush hyperparameters (hyperparams/tqc.yml:
+    batch 2048, gamma 0.95, lr 1e-3, tau 0.05, 3 x 512, two critics, future / 4 goals, 1M buffer;
+    one gradient step per env step) for ``minutes`` of training, evaluated on 20 fixed goals every
+    ``PUSH_EVAL_MINUTES`` training minutes."""
+    import gymnasium as gym
+    import gymnasium_robotics  # noqa: F401
+    import numpy as np
+    import torch
+    from stable_baselines3 import SAC, HerReplayBuffer
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    torch.set_num_threads(1)
+    if learner == "sb3_tqc":
+        from sb3_contrib import TQC as Model
+    else:
+        Model = SAC
+    env_id = "FetchPush-v4"
+    eval_env = gym.make(env_id)
+    model = Model(
+        "MultiInputPolicy",
+        gym.make(env_id),
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs={"goal_selection_strategy": "future", "n_sampled_goal": 4},
+        buffer_size=1_000_000,
+        batch_size=2048,
+        gamma=0.95,
+        learning_rate=1e-3,
+        tau=0.05,
+        policy_kwargs={"net_arch": [512, 512, 512], "n_critics": 2},
+        seed=seed,
+        verbose=0,
+    )
+
+    def act(obs):
+        return model.predict({key: value[None] for key, value in obs.items()}, deterministic=True)[0][0]
+
+    def evaluate() -> float:
+        successes = []
+        for episode in range(EVAL_EPISODES):
+            obs, _ = eval_env.reset(seed=10_000 + episode)
+            done, info = False, {}
+            while not done:
+                obs, _, terminated, truncated, info = eval_env.step(act(obs))
+                done = terminated or truncated
+            successes.append(float(info["is_success"]))
+        return float(np.mean(successes))
+
+    class EvalOnTheClock(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.curve, self.eval_seconds, self.next_eval = [], 0.0, PUSH_EVAL_MINUTES
+
+        def _on_training_start(self) -> None:
+            self.started = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            trained = (time.perf_counter() - self.started - self.eval_seconds) / 60
+            if trained < self.next_eval and trained < minutes:
+                return True
+            began = time.perf_counter()
+            self.curve.append((self.num_timesteps, trained, evaluate()))
+            self.eval_seconds += time.perf_counter() - began
+            self.next_eval += PUSH_EVAL_MINUTES
+            return trained < minutes and self.curve[-1][2] < THRESHOLD
+
+    callback = EvalOnTheClock()
+    model.learn(total_timesteps=10_000_000, callback=callback)
+    return {
+        "curve": callback.curve,
+        "env_steps": model.num_timesteps,
+        "updates": model._n_updates,
+        "act": act,
+    }
+
+
+def worker_push_peer(learner: str, seed: int, minutes: float, goals: int) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        if learner == "rltorch":
+            result = push_peer_rltorch(seed, minutes, Path(tmp) / "run")
+        else:
+            result = push_peer_sb3(learner, seed, minutes)
+        act = result.pop("act")
+        result["judged"] = judge(act, "FetchPush-v4", range(50_000, 50_000 + goals))
+    return result
+
+
+def push_peers(learners: list[str], seeds: list[int], minutes: float, goals: int) -> None:
+    """Each peer in its own process, one after another, for the same training-minute budget."""
+    marks = [m for m in (5, 10, 15, 20, 30, 45, 60) if m <= minutes] or [minutes]
+    print(
+        f"FetchPush-v4, {minutes:g} training minutes per run, one thread per process, one run at a time; "
+        f"success on 20 fixed goals at the last evaluation before each mark; judged: the final policy on "
+        f"{goals} unseen goals (reset seeds 50,000-{50_000 + goals - 1:,})\n",
+        flush=True,
+    )
+    header = " | ".join(f"{m:g} min" for m in marks)
+    rows = []
+    for seed in seeds:
+        for learner in learners:
+            extra = ("--minutes", str(minutes), "--goals", str(goals))
+            result = run_worker(__file__, f"push:{learner}", seed, 0, extra)
+            print(json.dumps({"learner": learner, "seed": seed, **result}), flush=True)
+            rows.append((learner, seed, result))
+    print(f"\n| learner | seed | env steps | updates | {header} | judged |")
+    print("|---|---:|---:|---:|" + "---:|" * len(marks) + "---:|")
+    for learner, seed, result in rows:
+        cells = []
+        for mark in marks:
+            last = mark == marks[-1]  # the final evaluation, a batch past the budget
+            before = [point for point in result["curve"] if last or point[1] <= mark]
+            cells.append(f"{before[-1][2]:.2f} ({before[-1][0]:,})" if before else "-")
+        print(
+            f"| {PUSH_PEERS[learner]} | {seed} | {result['env_steps']:,} | {result['updates']:,} | "
+            f"{' | '.join(cells)} | **{result['judged']:.2f}** |"
+        )
+
+
 def time_update(cfg, precision: str = "fp32", repeats: int = 200) -> tuple[float, float]:
     """Seconds per HER sample + relabel and per ``algorithm.update`` of one batch, after 5 collector
     batches of the acting policy and 20 warm-up updates (one torch thread)."""
@@ -492,10 +651,22 @@ def main() -> None:
     )
     parser.add_argument("--goals", type=int, default=100, help="--judge: number of unseen goals")
     parser.add_argument("--best", action="store_true", help="--judge: the kept policy (best.pt)")
-    parser.add_argument("--worker", choices=list(NAMES), help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--push-peers",
+        nargs="*",
+        choices=list(PUSH_PEERS),
+        help="FetchPush-v4 for --minutes per run: rltorch, SB3 SAC + HER and TQC + HER side by side (all if none named)",
+    )
+    parser.add_argument(
+        "--worker", choices=[*NAMES, *(f"push:{name}" for name in PUSH_PEERS)], help=argparse.SUPPRESS
+    )
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--result", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.worker and args.worker.startswith("push:"):
+        result = worker_push_peer(args.worker.removeprefix("push:"), args.seed, args.minutes, args.goals)
+        args.result.write_text(json.dumps(result))
+        return
     if args.worker:
         cap = args.max_steps or CAPS[args.worker]
         if args.worker in PRESETS:
@@ -511,6 +682,9 @@ def main() -> None:
         return
     if args.update_precision:
         update_precision()
+        return
+    if args.push_peers is not None:
+        push_peers(args.push_peers or list(PUSH_PEERS), args.seeds, args.minutes, args.goals)
         return
     if args.judge:
         judge_runs(args.judge, args.goals, args.best)

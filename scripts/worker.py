@@ -12,14 +12,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_worker(script: str, learner: str, seed: int, max_steps: int) -> dict:
-    """``python <script> --worker <learner> --seed S --max-steps N --result F`` in a new process
-    (one thread, warnings off, stdout discarded); returns the JSON it wrote to F."""
+def run_worker(script: str, learner: str, seed: int, max_steps: int, extra: tuple[str, ...] = ()) -> dict:
+    """``python <script> --worker <learner> --seed S --max-steps N [extra] --result F`` in a new
+    process (one thread, warnings off, stdout discarded); returns the JSON it wrote to F."""
     with tempfile.TemporaryDirectory() as tmp:
         result_file = Path(tmp) / "result.json"
         env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
         command = [sys.executable, script, "--worker", learner, "--seed", str(seed)]
-        command += ["--max-steps", str(max_steps), "--result", str(result_file)]
+        command += ["--max-steps", str(max_steps), *extra, "--result", str(result_file)]
         subprocess.run(
             command, check=True, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
         )
