@@ -16,7 +16,7 @@ HER baselines' schedule, 2 x 64 networks), ``ddpg_her_large`` the same with the 
 networks), ``q_her`` = ``experiment=fetch_reach_q`` (approximate Q-learning, 81 discrete actions, HER),
 ``sb3_sac`` = SB3 SAC + HerReplayBuffer with rl-zoo's FetchReach settings (future, 4 goals, batch
 256, gamma 0.95, lr 1e-3, learning_starts 1000, [64, 64], one critic, VecNormalize observations;
-rl-zoo's TimeFeatureWrapper is left out, sb3-contrib is not installed). SB3 needs the ``bench``
+rl-zoo's TimeFeatureWrapper from sb3-contrib is left out, as in the earlier tables). SB3 needs the ``bench``
 extra. ``--push`` trains ``experiment=fetch_push`` for ``--minutes`` (60) per seed and prints its success
 curve and the final policy's success on 100 unseen goals; ``--judge RUN_DIR ... [--goals N] [--best]``
 judges trained Fetch runs on N unseen goals (reset seeds 50,000 on); ``--push-peers [rltorch sb3_sac

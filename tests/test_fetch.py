@@ -155,6 +155,29 @@ def test_her_goals_come_from_later_steps_of_the_same_episode(filled):
     assert abs(share - 0.8) < 3 * (0.8 * 0.2 / sampled_total) ** 0.5 + 1e-3
 
 
+def test_her_samples_from_the_newest_episodes_after_the_buffer_wraps():
+    """Past capacity (a 1M-transition FetchPush run past 1M env steps) the episode cache is rebuilt
+    on every write: TorchRL 0.14's cache key compared index tensors with ``!=`` and raised."""
+    torch.manual_seed(0)
+    _, env, algorithm = her_algorithm(["algo.buffer_size=300", "algo.batch_size=64"])
+    buffer = algorithm.replay_buffer
+    collector = Collector(env, algorithm.acting_policy, frames_per_batch=200, total_frames=1000)
+    for written, batch in enumerate(collector, start=1):
+        buffer.extend(algorithm.transitions(batch))
+        assert len(buffer) == min(200 * written, 300)
+        stored = buffer.storage[:]
+        next_achieved = stored.get(("next", "achieved_goal"))
+        sample = buffer.sample(512)
+        index = sample.get("index")
+        relabelled = (sample.get("desired_goal") != stored.get("desired_goal")[index]).any(-1)
+        goals, rows = sample.get("desired_goal")[relabelled], index[relabelled]
+        match = (goals[:, None, :] == next_achieved[None, :, :]).all(-1)
+        assert relabelled.any() and match.any(1).all()
+        assert torch.equal(match.float().argmax(1) // 50, rows // 50)  # the same (newest) episode
+    collector.shutdown()
+    env.close()
+
+
 def test_her_ratio_is_configurable():
     torch.manual_seed(0)
     _, env, algorithm = her_algorithm(["algo.her.ratio=0.25"])

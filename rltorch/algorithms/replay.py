@@ -12,6 +12,23 @@ from rltorch.envs.spec import ACHIEVED_GOAL, DESIRED_GOAL, EnvInfo
 from rltorch.errors import ConfigError, check_choice
 
 
+class HindsightReplayBuffer(HERReplayBuffer):
+    """TorchRL's ``HERReplayBuffer`` with an episode-cache key that survives a full storage.
+
+    TorchRL 0.14 keys its cache of episode ends on (length, last write cursor, full) and compares
+    keys with ``!=``; once the length stops changing (the buffer is full) the comparison reaches
+    the cursor, an index tensor, and raises "Boolean value of Tensor ... is ambiguous" at the first
+    sample after the second write past capacity (a FetchPush run at 1M env steps). The cursor is
+    compared as a tuple of indices here.
+    """
+
+    def _storage_cache_key(self, storage) -> tuple:
+        length, cursor, full = super()._storage_cache_key(storage)
+        if isinstance(cursor, torch.Tensor):
+            cursor = tuple(cursor.reshape(-1).tolist())
+        return length, cursor, full
+
+
 def build_replay_buffer(
     cfg_algo, device: str = "cpu", info: EnvInfo | None = None, steps_per_env: int | None = None
 ) -> ReplayBuffer:
@@ -63,7 +80,7 @@ def build_replay_buffer(
     def relabelled_reward(data: TensorDictBase) -> torch.Tensor:
         return reward(data.get(("next", ACHIEVED_GOAL)), data.get(DESIRED_GOAL)) * scale
 
-    return HERReplayBuffer(
+    return HindsightReplayBuffer(
         relabelled_reward,
         her_ratio=float(her.ratio),
         strategy=her.strategy,
