@@ -14,6 +14,8 @@ Learners: ``ddpg_her`` = ``experiment=fetch_reach`` (the replay actor-critic, DD
 HER baselines' schedule, 2 x 64 networks), ``ddpg_her_large`` the same with the baselines' 3 x 256,
 ``sac_her`` = ``experiment=fetch_reach_sac`` (rltorch's soft actor-critic + HER, the same schedule and
 networks), ``q_her`` = ``experiment=fetch_reach_q`` (approximate Q-learning, 81 discrete actions, HER),
+``q_her_averaging`` = ``experiment=fetch_reach_averaging`` (the same with deck 001's averaging rule on the
+prototype network),
 ``sb3_sac`` = SB3 SAC + HerReplayBuffer with rl-zoo's FetchReach settings (future, 4 goals, batch
 256, gamma 0.95, lr 1e-3, learning_starts 1000, [64, 64], one critic, VecNormalize observations;
 rl-zoo's TimeFeatureWrapper from sb3-contrib is left out, as in the earlier tables). SB3 needs the ``bench``
@@ -54,13 +56,22 @@ PRESETS = {
     "ddpg_her": ["experiment=fetch_reach"],
     "ddpg_her_large": ["experiment=fetch_reach", *LARGE],
     "q_her": ["experiment=fetch_reach_q"],
+    "q_her_averaging": ["experiment=fetch_reach_averaging"],
     "sac_her": ["experiment=fetch_reach_sac"],
 }
-CAPS = {"ddpg_her": 5_000, "ddpg_her_large": 5_000, "q_her": 10_000, "sac_her": 5_000, "sb3_sac": 5_000}
+CAPS = {
+    "ddpg_her": 5_000,
+    "ddpg_her_large": 5_000,
+    "q_her": 10_000,
+    "q_her_averaging": 10_000,
+    "sac_her": 5_000,
+    "sb3_sac": 5_000,
+}
 NAMES = {
     "ddpg_her": "rltorch DDPG + HER, 2 x 64 (experiment=fetch_reach)",
     "ddpg_her_large": "rltorch DDPG + HER, 3 x 256 (experiment=fetch_reach, the baselines' size)",
     "q_her": "rltorch approximate Q + HER, 81 actions (experiment=fetch_reach_q)",
+    "q_her_averaging": "rltorch averaging Q + HER, prototype network (experiment=fetch_reach_averaging)",
     "sac_her": "rltorch SAC + HER, 2 x 64 (experiment=fetch_reach_sac)",
     "sb3_sac": "SB3 SAC + HerReplayBuffer (rl-zoo FetchReach settings)",
 }
@@ -170,6 +181,14 @@ def judge_runs(run_dirs: list[Path], goals: int, best: bool) -> None:
         )
 
 
+def cfg_gamma(learner: str) -> float | None:
+    """gamma of an averaging preset (its head's bound is r_max / (1 - gamma), r_max = 1 on Fetch), else None."""
+    from rltorch.training import compose_config
+
+    cfg = compose_config([*PRESETS[learner], "logger=quiet"])
+    return float(cfg.algo.gamma) if cfg.algo.get("update") == "averaging" else None
+
+
 def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
     import torch
 
@@ -193,6 +212,7 @@ def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
     _, parts = load_run(out)
     act = rltorch_actor(parts)
     judged = judge(act)
+    heads = [p for name, p in parts.algorithm.loss.named_parameters() if name.endswith("theta")]
     startup = finished - PROCESS_START - summary["wall_time_s"]
     hit = next((h for h in summary["eval_history"] if h["success_rate"] >= THRESHOLD), None)
     return {
@@ -202,6 +222,7 @@ def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
         "final_steps": summary["env_steps"],
         "final_success": summary["eval"]["success_rate"],
         "judged": judged,
+        "head_max_abs": max(float(p.detach().abs().max()) for p in heads) if heads else None,
     }
 
 
@@ -728,6 +749,12 @@ def main() -> None:
             f"{fmt(statistics.median([r['steps_to'] for r in reached]) if reached else None, '.0f')} env steps, "
             f"{fmt(medians[learner], '.1f')} s training; judged >= {THRESHOLD} in {passed}/{len(mine)}"
         )
+        bounded = [r["head_max_abs"] for r in mine if r.get("head_max_abs") is not None]
+        if bounded and cfg_gamma(learner) is not None:
+            print(
+                f"  max|theta| of the final head: {', '.join(f'{v:.2f}' for v in bounded)} "
+                f"(averaging bound r_max / (1 - gamma) = {1 / (1 - cfg_gamma(learner)):.0f} from theta_0 = 0)"
+            )
     if medians.get("sb3_sac"):
         for learner in PRESETS:
             if medians.get(learner) is not None:
