@@ -10,9 +10,11 @@ The failures are real: SIGKILL of the worker's pid, ``ray.kill`` of an actor, an
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import re
+import shutil
 import signal
 import socket
 import time
@@ -275,3 +277,103 @@ def test_no_ray_head_at_collector_ray_address_is_one_error_naming_it(tmp_path):
         "(ray start --head) or set collector.ray_address=null for a local Ray"
     )
     assert not (tmp_path / "run").exists()
+
+
+def _free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def kill_ray_session(temp_dir: str) -> None:
+    """SIGKILL every process of the Ray cluster whose files live in ``temp_dir`` (its GCS, raylet,
+    agents and workers start their own sessions, so a process group does not reach them)."""
+    import psutil
+
+    for process in psutil.process_iter(["cmdline"]):
+        if any(temp_dir in part for part in process.info["cmdline"] or ()):
+            with contextlib.suppress(psutil.Error):
+                process.kill()
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+@pytest.mark.timeout(240)
+def test_the_ray_head_lost_mid_run_is_one_error_naming_collector_ray_address_and_resume_finishes(tmp_path):
+    """A Ray head started for this test (its own process group, so no other test's Ray is touched) is
+    SIGKILLed once the run has written a checkpoint: the run stops within seconds with one line naming
+    ``collector.ray_address`` and the checkpoint it wrote, and ``resume=`` finishes on a local collector."""
+    import subprocess
+    import sys
+    import tempfile
+
+    pytest.importorskip("ray")
+    pytest.importorskip("psutil")
+    ray_temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # Ray's socket paths must stay under 108 bytes
+    port = _free_port()
+    address = f"127.0.0.1:{port}"
+    ray_cli = Path(sys.executable).with_name("ray")
+    head = subprocess.Popen(
+        [str(ray_cli), "start", "--head", "--block", f"--port={port}", "--num-cpus=2"]
+        + ["--include-dashboard=false", f"--temp-dir={ray_temp}"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    run_dir = tmp_path / "run"
+    overrides = [
+        "experiment=smoke",
+        "logger=quiet",
+        "algo=actor_critic_replay",
+        "train.total_steps=20000",
+        "eval.every=0",
+        "checkpoint.every=256",
+        "checkpoint.keep=100",
+        f"hydra.run.dir={run_dir}",
+    ]
+    try:
+        deadline = time.monotonic() + 60
+        while True:  # the head accepts connections
+            with socket.socket() as probe:
+                if probe.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            assert time.monotonic() < deadline and head.poll() is None, "the Ray head did not start"
+            time.sleep(0.5)
+        run = subprocess.Popen(
+            [sys.executable, str(ROOT / "scripts" / "train.py"), *overrides]
+            + ["collector.backend=ray", f"collector.ray_address={address}"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "RAY_USAGE_STATS_ENABLED": "0"},
+        )
+        while not list((run_dir / "checkpoints").glob("step_*.pt")):
+            assert run.poll() is None, run.communicate()
+            time.sleep(0.2)
+        kill_ray_session(ray_temp)
+        killed = time.monotonic()
+        _, stderr = run.communicate(timeout=120)
+        stopped = time.monotonic() - killed
+    finally:
+        kill_ray_session(ray_temp)
+        head.wait()
+        shutil.rmtree(ray_temp, ignore_errors=True)
+    assert run.returncode != 0 and stopped < 60
+    errors = [line for line in stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "Traceback" not in stderr, stderr[-3000:]
+    match = re.fullmatch(
+        rf"error: collector\.backend=ray: (a collector actor died|Ray failed) \(\w+: .*\) on the Ray cluster at "
+        rf"collector\.ray_address='{re.escape(address)}'; checkpoint (\S+) written, continue with "
+        rf"resume={re.escape(str(run_dir))}",
+        errors[0],
+    )
+    assert match, errors[0]
+    written = ckpt.load_checkpoint(Path(match.group(2)))["counters"]["env_steps"]
+    assert written > 0 and written == max(checkpoint_steps(run_dir))
+    overrides = [o for o in overrides if not o.startswith(("hydra.", "train.total_steps"))]
+    summary = train(
+        compose_config([*overrides, f"train.total_steps={written + 512}", "collector.backend=local"]),
+        run_dir,
+        resume=True,
+    )
+    assert summary["env_steps"] == written + 512 and summary["segments"] == 2

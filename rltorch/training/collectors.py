@@ -17,6 +17,7 @@ import functools
 import multiprocessing
 import os
 import queue
+import re
 import signal
 import socket
 import traceback
@@ -173,10 +174,15 @@ def worker_failure(cfg, collector, error: BaseException, worker_log: Path | None
     if backend == "ray":
         import ray
 
-        if not isinstance(error, ray.exceptions.RayError | ConnectionError):
+        # TorchRL sends the weights over a gloo process group: a lost actor or head is a closed pair there
+        lost_peer = isinstance(error, RuntimeError) and "gloo" in str(error)
+        if not (lost_peer or isinstance(error, ray.exceptions.RayError | ConnectionError)):
             return None
         lines = str(error).strip().splitlines() or [""]
-        what = "a collector actor died" if isinstance(error, ray.exceptions.RayActorError) else "Ray failed"
+        if lost_peer:
+            lines[0] = "weight sync: " + re.sub(r"^\[[^\]]*\]\s*", "", lines[0]).split(". ")[0]
+        died = lost_peer or isinstance(error, ray.exceptions.RayActorError)
+        what = "a collector actor died" if died else "Ray failed"
         address = cfg.collector.ray_address
         where = (
             "the local Ray" if address is None else f"the Ray cluster at collector.ray_address={address!r}"
