@@ -7,7 +7,7 @@
 # for the 13-D goal-conditioned input); the head follows the averaging rule by plain SGD, each entry
 # moving alpha = 0.5 of the way to the w-weighted mean of its batch targets (a convex combination:
 # max|theta| stays within max(max|theta_0|, r_max / (1 - gamma)) = 50 on Fetch's {-1, 0} rewards,
-# tests/test_fetch.py), the trunk the standard TD loss with Adam. One update per env step and
+# tests/test_fetch_averaging.py), the trunk the standard TD loss with Adam. One update per env step and
 # Polyak 0.05 (the standard net's 0.4 and 0.005 left it at 0.25 success after 10k steps, seed 5).
 # Tuned on seeds 5 and 6 only; benchmark: python scripts/bench_fetch.py --learners q_her q_her_averaging.
 defaults:
