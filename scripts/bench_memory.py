@@ -117,6 +117,13 @@ def run(name: str, steps: int, every: int, extra: list[str]) -> list[str]:
                     children_mib(),
                 )
             )
+            env_steps, rss, held, seconds, workers = samples[-1]
+            stored = "" if held is None else f", buffer {held[0]:,} stored"
+            print(
+                f"{name}: {env_steps:,} env steps, {rss:.0f} MiB (workers {workers:.0f}){stored}, {seconds:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
 
     trainer_module.Trainer.advance = sampled
     try:
