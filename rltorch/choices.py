@@ -17,6 +17,11 @@ SAMPLERS = ("uniform", "prioritized")
 HER_STRATEGIES = ("future", "final", "episode", "random")
 ACTOR_RULES = ("deck", "cacla", "cacla_var")
 ADVANTAGE_FEATURES = ("compatible", "plain")  # the natural actor-critic's advantage critic A_w(x, u)
+NATURAL_GRADIENTS = (
+    "incremental",
+    "episodic",
+)  # algo=nac: Bhatnagar et al.'s w or Peters & Schaal's episodic regression
+EPISODIC_BASELINES = ("constant", "critic")  # the episodic regression's baseline: J alone or V(x_0) + J
 ESTIMATORS = ("td0", "td_lambda")
 REPLAY_LOSSES = ("ddpg", "td3")
 SCHEDULES = ("constant", "linear", "exponential", "glie")

@@ -68,6 +68,15 @@ PRESETS = {
         "algo.advantage_lr=0.5",
         "algo.actor_lr=0.02",
     ],
+    ("lqr", "nac_episodic"): [
+        *LQR_BASE,
+        "algo=nac",
+        "algo.natural_gradient=episodic",
+        "algo.episodes_per_update=64",
+        "algo.episodic_baseline=critic",
+        "algo.critic_lr=0.5",
+        "algo.actor_lr=0.2",
+    ],
     ("lqr", "actor_critic"): [
         *LQR_BASE,
         "algo=actor_critic",
@@ -97,6 +106,7 @@ CHUNK = {"lqr": 2_048, "pendulum": 51_200}
 NAMES = {
     "nac": "NAC, compatible critic (algo=nac)",
     "nac_plain": "NAC, plain critic (algo=nac critic_features=plain)",
+    "nac_episodic": "episodic NAC (algo=nac natural_gradient=episodic)",
     "actor_critic": "vanilla actor-critic (algo=actor_critic, deck rule)",
 }
 

@@ -295,9 +295,17 @@ def test_the_natural_actor_critic_converges_to_the_riccati_gain(k0):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("features", ["compatible", "plain"])
+@pytest.mark.parametrize(
+    "features",
+    [
+        ["algo.critic_features=compatible"],
+        ["algo.critic_features=plain"],
+        ["algo.natural_gradient=episodic", "algo.episodes_per_update=8", "algo.episodic_baseline=critic"],
+    ],
+    ids=["compatible", "plain", "episodic"],
+)
 def test_nac_trains_checkpoints_and_resumes_through_the_app(tmp_path, features):
-    overrides = [*QUIET, "algo=nac", *LQR, "algo.actor_odd=true", f"algo.critic_features={features}"]
+    overrides = [*QUIET, "algo=nac", *LQR, "algo.actor_odd=true", *features]
     cfg = compose_config([*overrides, "train.total_steps=512", "eval.every=0", "checkpoint.every=256"])
     run_dir = tmp_path / "run"
     first = train(cfg, run_dir)
@@ -325,6 +333,24 @@ def test_nac_trains_checkpoints_and_resumes_through_the_app(tmp_path, features):
             "critic_features='plain' keeps a",
         ),
         (["algo=nac", "algo.fisher_rate=0"], r"algo.fisher_rate must be in \(0, 1\]"),
+        (
+            ["algo=nac", "algo.natural_gradient=episodic", "algo.critic_features=plain"],
+            "regresses returns on the compatible features",
+        ),
+        (
+            ["algo=nac", "algo.natural_gradient=episodic", "actor.hidden=[64,64]"],
+            "natural_gradient='episodic' keeps a",
+        ),
+        (
+            ["algo=nac", "algo.natural_gradient=episodic", "collector.backend=async"],
+            "collector.backend='async' collects one batch behind",
+        ),
+        (["algo=nac", "algo.episodes_per_update=0"], "algo.episodes_per_update must be"),
+        (
+            ["algo=nac", "algo.natural_gradient=lstd"],
+            r"algo.natural_gradient='lstd' is not one of \['incremental', 'episodic'\]",
+        ),
+        (["algo=nac", "algo.episodic_baseline=zero"], r"algo.episodic_baseline='zero' is not one of"),
     ],
 )
 def test_bad_nac_input_is_one_clear_error(tmp_path, overrides, message):
@@ -332,6 +358,123 @@ def test_bad_nac_input_is_one_clear_error(tmp_path, overrides, message):
     with pytest.raises(ConfigError, match=message):
         train(cfg, tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def episodic_nac(
+    k0: float, copies: int, *, baseline: str = "constant", actor_lr: float = 0.0, episodes: int = 10**9
+) -> NaturalActorCriticUpdate:
+    """The episodic form (Peters & Schaal 2008) with h = vartheta x, vartheta = -k0, and V on [x^2, 1]
+    (set to the exact V_k0 for the critic baseline, then learned by TD with SGD 0.5)."""
+    actor = TensorDictModule(LinearPolicy(IdentityFeatures(1), [-10.0], [10.0]), ["observation"], ["action"])
+    critic = TensorDictModule(LinearV(Powers([2, 0])), ["observation"], ["state_value"])
+    p, c = PLANT.value(k0, SIGMA, GAMMA)
+    with torch.no_grad():
+        actor.module.theta.fill_(-k0)
+        critic.module.theta.copy_(torch.tensor([-p, -c]).view_as(critic.module.theta))
+    return NaturalActorCriticUpdate(
+        ActorCriticLoss(actor, critic, gamma=GAMMA),
+        torch.optim.SGD(critic.parameters(), lr=0.5 if actor_lr else 0.0),
+        actor_lr=actor_lr,
+        advantage_lr=0.05,
+        episodic_envs=copies,
+        episodes_per_update=episodes,
+        episodic_baseline=baseline,
+    )
+
+
+def episode_batch(rule: NaturalActorCriticUpdate, env: ScalarLQREnv, td, steps: int):
+    """``steps`` steps of every copy under u = h(x) + sigma eps, as a collector batch [copies, steps]."""
+    policy = rule.loss.actor_network.module
+    keys = ["observation", "action", ("next", "observation"), ("next", "reward")]
+    keys += [("next", "done"), ("next", "terminated")]
+    out = []
+    for _ in range(steps):
+        with torch.no_grad():
+            td["action"] = policy.unclipped(td["observation"]) + SIGMA * torch.randn(td.shape[0], 1)
+        td, next_td = env.step_and_maybe_reset(td)
+        out.append(td.select(*keys))
+        td = next_td
+    return torch.stack(out, 1), td
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("baseline", ["constant", "critic"])
+def test_the_episodic_w_is_the_exact_natural_gradient_and_its_plain_estimate_is_f_w(baseline):
+    """Policy frozen at k = 0.3, 4 x 8,192 episodes of 100 steps from x_0 ~ U[-1, 1): the episodic
+    regression's w is F^-1 dJ/dvartheta = -2 sigma^2 G_k within 4 %, with either baseline; the vanilla
+    estimate of the same episodes, mean_i Phi_i (R_i - J) with psi = eps x / sigma computed here, is
+    F_e w, F_e = sum_t gamma^2t E[x_t^2] / sigma^2 in closed form (the regression weights step t by
+    gamma^2t; the natural gradient of the LQR is the same for every state weighting), within 5 %:
+    about 9 times w. The env and the exploration noise are seeded apart (torch's CPU generator gives
+    uniform starts and Gaussian noise from one stream when both are seeded alike)."""
+    k, copies, steps = 0.3, 8192, 100
+    natural = -PLANT.natural_gradient(k, SIGMA, GAMMA)
+    fisher = PLANT.visits(k, SIGMA, GAMMA**2, 1 / 3) / SIGMA**2
+    discount = GAMMA ** torch.arange(steps, dtype=torch.float64)
+    ws, plain = [], []
+    for seed in range(4):
+        torch.manual_seed(seed)
+        rule = episodic_nac(k, copies, baseline=baseline)
+        env = ScalarLQREnv(copies, max_steps=steps, seed=1000 + seed)
+        data, _ = episode_batch(rule, env, env.reset(), steps)
+        rule(data, torch.tensor([SIGMA]))
+        assert int(rule.episodic.episodes) == copies and gain(rule) == pytest.approx(k)
+        w, episode_value = rule.episodic.solve()
+        ws.append(float(w))
+        x = data["observation"].squeeze(-1).double()
+        psi = (data["action"].squeeze(-1).double() + k * x) * x / SIGMA**2
+        returns = data["next", "reward"].squeeze(-1).double() @ discount
+        plain.append(float(((psi @ discount) * (returns - returns.mean())).mean()))
+        if baseline == "constant":
+            assert float(episode_value) == pytest.approx(float(returns.mean()), rel=0.02)
+    assert sum(ws) / 4 == pytest.approx(natural, rel=0.04), (ws, natural)
+    assert sum(plain) / 4 == pytest.approx(fisher * natural, rel=0.05), (plain, fisher * natural)
+    assert fisher > 8
+
+
+@pytest.mark.parametrize("k0, baseline", [(0.1, "constant"), (1.0, "critic"), (1.6, "constant")])
+def test_the_episodic_natural_actor_critic_converges_to_the_riccati_gain(k0, baseline):
+    """2,048 copies, 50-step episodes, one actor step of 0.2 w per batch of 2,048 episodes: from
+    below, above and far above, the mean gain of updates 31-40 is within 0.01 of the Riccati gain
+    K = 0.5884 and each of them within 0.03 (the jitter is 0.2 times w's sampling error)."""
+    _, exact = PLANT.riccati(GAMMA)
+    torch.manual_seed(0)
+    copies, steps = 2048, 50
+    rule = episodic_nac(k0, copies, baseline=baseline, actor_lr=0.2, episodes=copies)
+    env = ScalarLQREnv(copies, max_steps=steps, seed=1000)
+    td, gains = env.reset(), []
+    for _ in range(40):
+        data, td = episode_batch(rule, env, td, steps)
+        rule(data, torch.tensor([SIGMA]))
+        gains.append(gain(rule))
+    last = torch.tensor(gains[-10:])
+    assert abs(float(last.mean()) - exact) < 0.01, (gains[::5], exact)
+    assert float((last - exact).abs().max()) < 0.03, (gains[-10:], exact)
+
+
+def test_episodes_that_begin_before_the_first_update_or_under_an_older_policy_are_not_counted():
+    """4 copies with 10-step episodes: after ``begin(from_reset=False)`` (5 steps went unseen) the
+    episodes in progress are dropped at their end and the next ones count; a solve (an actor step)
+    2 steps into an episode drops those episodes again, and the ones begun after it count."""
+    torch.manual_seed(0)
+    rule = episodic_nac(0.3, 4)
+    env = ScalarLQREnv(4, max_steps=10, seed=1000)
+    _, td = episode_batch(rule, env, env.reset(), 5)
+    rule.episodic.begin(from_reset=False)
+    counts = []
+
+    def learn(steps):
+        nonlocal td
+        data, td = episode_batch(rule, env, td, steps)
+        rule(data, torch.tensor([SIGMA]))
+        counts.append(int(rule.episodic.episodes))
+
+    for steps in (5, 5, 5, 2):
+        learn(steps)
+    rule.episodic.solve()
+    for _ in range(4):
+        learn(5)
+    assert counts == [0, 0, 4, 4, 0, 0, 0, 4], counts
 
 
 def test_a_diverging_continuous_run_ends_diverged_not_on_its_own_nan_actions(tmp_path):

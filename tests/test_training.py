@@ -496,8 +496,10 @@ KILL_MOMENTS = [
         ["algo=cacla", "algo.lr_schedule.schedule=cosine", "algo.lr_schedule.end=0.1"],
         ["env=cleaning_robot", "approximator=one_hot", "env.num_envs=8"],
         ["env=cartpole_cascade", "algo=cacla", "approximator=fuzzy", "actor=fuzzy"],
+        ["algo=nac", "algo.natural_gradient=episodic", "algo.episodes_per_update=4", "env=lqr"]
+        + ["actor=fuzzy", "actor.num_points=[3]", "approximator=fuzzy", "approximator.num_points=[9]"],
     ],
-    ids=["approx_q", "cacla", "cleaning_robot", "cascade"],
+    ids=["approx_q", "cacla", "cleaning_robot", "cascade", "episodic_nac"],
 )
 def test_a_run_killed_at_any_moment_resumes_to_the_values_of_an_uninterrupted_one(
     tmp_path, monkeypatch, overrides

@@ -26,7 +26,19 @@ E[Delta psi] since E_u[psi] = 0, so the fixed point of w is F^-1 E[psi A^pi]. ``
 replaces psi in the critic by the ``approximator`` group's features of [x, u] (not compatible), and
 the actor then follows (F_k + ridge I)^-1 mean psi A_w, F_k a bias-corrected running mean of psi psi^T
 (Bhatnagar et al.'s G_t): the same natural step with a critic that the compatibility theorem does not
-cover. Two caveats of the online form: psi is the score of the unclipped Gaussian (actions clipped at
+cover.
+
+``natural_gradient=episodic`` is Peters & Schaal's (2008, "Natural actor-critic", Table 2) episodic
+natural actor-critic instead of the incremental w: summed over an episode i of the current policy,
+the compatible advantages telescope, sum_t gamma^t A^pi(x_t, u_t) = R_i - V(x_0) + gamma^H V(x_H), so
+w solves the least-squares regression (:class:`EpisodicNaturalGradient`)
+
+    R_i - b(x_0^i) = Phi_i^T w + J,   Phi_i = sum_t gamma^t psi(x_t, u_t),   R_i = sum_t gamma^t r_{t+1}
+
+over ``episodes_per_update`` finished episodes, then vartheta += alpha_actor w once. The baseline b
+is 0 (``episodic_baseline=constant``, the paper's J alone) or the TD critic's V(x_0)
+(``critic``): any function of x_0 is uncorrelated with Phi_i (E[psi_t | history] = 0), so neither
+biases w, and a good V(x_0) removes the return's spread over random starts. Two caveats of the online form: psi is the score of the unclipped Gaussian (actions clipped at
 the bounds bias it; keep the bounds wide), and of the sigma at update time (exact for a constant sigma).
 """
 
@@ -41,7 +53,8 @@ from rltorch.algorithms.actor_critic import GaussianActorCritic
 from rltorch.algorithms.networks import build_state_action_value
 from rltorch.algorithms.optim import make_optimizer, optimizer_step
 from rltorch.approximators.heads import LinearPolicy
-from rltorch.errors import ConfigError, check_positive, check_probability
+from rltorch.choices import EPISODIC_BASELINES
+from rltorch.errors import ConfigError, check_choice, check_integer, check_positive, check_probability
 from rltorch.objectives.actor_critic import ActorCriticLoss
 
 MAX_PLAIN_PARAMETERS = 2048  # critic_features=plain keeps a P x P Fisher estimate of the actor's P parameters
@@ -105,6 +118,83 @@ class CompatibleFeatures:
         return torch.cat([grads[f"policy.{name}"].reshape(x.shape[0], -1) for name in self.names], -1)
 
 
+class EpisodicNaturalGradient(nn.Module):
+    """The episodic natural actor-critic's critic (Peters & Schaal 2008, Table 2): per env copy, the
+    running sums Phi = sum_t gamma^t psi_t and R = sum_t gamma^t r_{t+1} of its current episode; at
+    the episode's end, its row z = (Phi, 1) and target R - b(x_0) go into the normal equations
+    G = sum_i z_i z_i^T, m = sum_i z_i (R_i - b_i) (float64, so memory is (P + 1)^2 whatever the
+    episode count); :meth:`solve` returns (w, J) = (G / n + ridge I)^-1 m / n.
+
+    Only episodes that start under the current policy count: :meth:`solve` (an actor step follows it)
+    marks the copies' episodes in progress as stale, and they are dropped when they end (none are
+    when every copy's episodes have the same length and a batch ends on their boundary)."""
+
+    def __init__(self, num_envs: int, num_parameters: int, gamma: float, ridge: float):
+        super().__init__()
+        size = num_parameters + 1
+        self.gamma = float(gamma)
+        self.ridge = float(ridge)
+        self.register_buffer("score_sum", torch.zeros(num_envs, num_parameters, dtype=torch.float64))
+        self.register_buffer("return_sum", torch.zeros(num_envs, dtype=torch.float64))
+        self.register_buffer("baseline", torch.zeros(num_envs, dtype=torch.float64))
+        self.register_buffer("steps", torch.zeros(num_envs, dtype=torch.int64))
+        self.register_buffer("current", torch.ones(num_envs, dtype=torch.bool))
+        self.register_buffer("gram", torch.zeros(size, size, dtype=torch.float64))
+        self.register_buffer("moment", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("episodes", torch.zeros((), dtype=torch.int64))
+        self.register_buffer("begun", torch.zeros((), dtype=torch.bool))
+
+    def begin(self, *, from_reset: bool) -> None:
+        """Called before the first batch: unless the copies start from their reset there (batches
+        before ``learning_starts`` went unseen), their episodes in progress are partial: dropped."""
+        self.begun.fill_(True)
+        self.current.fill_(bool(from_reset))
+
+    @torch.no_grad()
+    def accumulate(
+        self, psi: torch.Tensor, reward: torch.Tensor, done: torch.Tensor, start_value: torch.Tensor
+    ) -> None:
+        """One batch of every copy's consecutive steps: psi [N, T, P], reward, done and b(x_t) [N, T]."""
+        if psi.shape[0] != self.steps.shape[0]:
+            raise ValueError(
+                f"the episodic natural gradient tracks {self.steps.shape[0]} env copies, the batch has "
+                f"{psi.shape[0]} (shape {tuple(psi.shape[:2])}: [copies, steps] expected)"
+            )
+        psi, reward, start_value = psi.double(), reward.double(), start_value.double()
+        for t in range(psi.shape[1]):
+            first = self.steps == 0
+            self.baseline = torch.where(first, start_value[:, t], self.baseline)
+            discount = self.gamma ** self.steps.double()
+            self.score_sum += discount.unsqueeze(-1) * psi[:, t]
+            self.return_sum += discount * reward[:, t]
+            self.steps += 1
+            ended = done[:, t]
+            kept = ended & self.current
+            if bool(kept.any()):
+                rows = torch.cat([self.score_sum[kept], torch.ones_like(self.return_sum[kept, None])], -1)
+                self.gram += rows.T @ rows
+                self.moment += rows.T @ (self.return_sum[kept] - self.baseline[kept])
+                self.episodes += kept.sum()
+            self.score_sum[ended] = 0.0
+            self.return_sum[ended] = 0.0
+            self.steps[ended] = 0
+            self.current |= ended
+
+    @torch.no_grad()
+    def solve(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(w [P], J): the regression over the episodes gathered since the last solve, which it clears."""
+        count = max(int(self.episodes), 1)
+        eye = torch.eye(self.gram.shape[0], dtype=self.gram.dtype, device=self.gram.device)
+        solution, info = torch.linalg.solve_ex(self.gram / count + self.ridge * eye, self.moment / count)
+        if int(info) != 0:
+            solution = torch.full_like(self.moment, float("nan"))
+        self.gram.zero_()
+        self.moment.zero_()
+        self.episodes.zero_()
+        self.current.copy_(self.steps == 0)
+        return solution[:-1], solution[-1]
+
+
 class NaturalActorCriticUpdate(nn.Module):
     """One step of the module docstring's rules, given the TD critic's loss (an :class:`ActorCriticLoss`
     on the actor and V) and V's optimizer. Holds w (``compatible``) or the ``advantage`` module
@@ -121,6 +211,9 @@ class NaturalActorCriticUpdate(nn.Module):
         fisher_rate: float = 0.01,
         fisher_ridge: float = 1e-3,
         grad_clip: float | None = None,
+        episodic_envs: int | None = None,
+        episodes_per_update: int = 1,
+        episodic_baseline: str = "constant",
     ):
         super().__init__()
         self._loss = (loss,)  # held by the algorithm: not a second copy in the state dict
@@ -134,6 +227,26 @@ class NaturalActorCriticUpdate(nn.Module):
         self.grad_clip = grad_clip
         size = self.psi.num_parameters
         self.compatible = advantage is None
+        self.episodic = None
+        if episodic_envs is not None:
+            if advantage is not None:
+                raise ConfigError(
+                    "algo.natural_gradient='episodic' regresses returns on the compatible features: it takes "
+                    "algo.critic_features=compatible, not 'plain'"
+                )
+            if size > MAX_PLAIN_PARAMETERS:
+                raise ConfigError(
+                    f"algo.natural_gradient='episodic' keeps a {size + 1} x {size + 1} regression over the "
+                    f"actor's {size} parameters (at most {MAX_PLAIN_PARAMETERS}): use a smaller actor or "
+                    "algo.natural_gradient=incremental"
+                )
+            self.episodic = EpisodicNaturalGradient(episodic_envs, size, loss.gamma, self.fisher_ridge)
+            self.episodes_per_update = check_integer(episodes_per_update, "algo.episodes_per_update", low=1)
+            self.episodic_baseline = check_choice(
+                episodic_baseline, "algo.episodic_baseline", EPISODIC_BASELINES
+            )
+            self.register_buffer("last_step_norm", torch.zeros(()))
+            self.register_buffer("last_episode_value", torch.zeros(()))
         if self.compatible:
             self.w = nn.Parameter(torch.zeros(size))
             parameters = [self.w]
@@ -178,6 +291,8 @@ class NaturalActorCriticUpdate(nn.Module):
 
     def forward(self, data: TensorDictBase, sigma: torch.Tensor) -> dict[str, torch.Tensor]:
         """V, w and actor steps on a batch of transitions; ``sigma`` [M]: the policy's std. Detached stats."""
+        if self.episodic is not None:
+            return self.episodic_forward(data, sigma)
         loss = self.loss
         out = loss(data)
         stats = {key: value.detach() for key, value in out.items() if key != "loss_actor"}
@@ -196,14 +311,58 @@ class NaturalActorCriticUpdate(nn.Module):
             self.advantage_optimizer, loss_advantage, self.advantage_parameters, self.grad_clip
         )
         step = self.direction(x, u, psi)
+        self.step_actor(step)
+        stats["natural_gradient_norm"] = step.norm()
+        stats["vanilla_gradient_norm"] = (psi.T @ delta / psi.shape[0]).norm()
+        return stats
+
+    def step_actor(self, step: torch.Tensor) -> None:
+        """vartheta += alpha_actor ``step`` over the policy's trainable parameters (flattened in order)."""
         with torch.no_grad():
             offset = 0
             for parameter in self.psi.parameters():
                 count = parameter.numel()
-                parameter.add_(self.actor_lr * step[offset : offset + count].view_as(parameter))
+                parameter.add_(self.actor_lr * step[offset : offset + count].view_as(parameter).to(parameter))
                 offset += count
-        stats["natural_gradient_norm"] = step.norm()
-        stats["vanilla_gradient_norm"] = (psi.T @ delta / psi.shape[0]).norm()
+
+    def episodic_forward(self, data: TensorDictBase, sigma: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The episodic form on a batch of every copy's consecutive steps [N, T]: b(x_t) before V's
+        TD step, V's step, the finished episodes into the regression, and once it holds
+        ``episodes_per_update`` episodes the actor step along its w."""
+        loss = self.loss
+        keys = loss.tensor_keys
+        if data.batch_dims != 2:
+            raise ValueError(
+                f"algo.natural_gradient='episodic' reads each env copy's steps in order: a batch of shape "
+                f"[copies, steps], got {tuple(data.shape)}"
+            )
+        x = data.get(keys.observation)
+        with torch.no_grad():
+            if self.episodic_baseline == "critic":
+                start_value = loss.value(x)
+            else:
+                start_value = torch.zeros(data.shape, dtype=torch.float64)
+        out = loss(data)
+        stats = {key: value.detach() for key, value in out.items() if key != "loss_actor"}
+        stats["grad_norm_critic"] = optimizer_step(
+            self.critic_optimizer, out["loss_critic"], list(loss.critic_network.parameters()), self.grad_clip
+        )
+        u = data.get(keys.action)
+        psi = self.psi(x.reshape(-1, x.shape[-1]), u.reshape(-1, u.shape[-1]), sigma)
+        self.episodic.accumulate(
+            psi.reshape(*data.shape, -1),
+            data.get(("next", keys.reward)).reshape(data.shape),
+            data.get(("next", keys.done)).reshape(data.shape),
+            start_value.reshape(data.shape),
+        )
+        stats["episodes_gathered"] = self.episodic.episodes.detach().clone().float()
+        if int(self.episodic.episodes) >= self.episodes_per_update:
+            step, episode_value = self.episodic.solve()
+            self.step_actor(step)
+            self.last_step_norm.copy_(step.norm())
+            self.last_episode_value.copy_(episode_value)
+        stats["natural_gradient_norm"] = self.last_step_norm.clone()
+        stats["episode_value"] = self.last_episode_value.clone()
         return stats
 
 
@@ -219,6 +378,17 @@ class NaturalActorCritic(GaussianActorCritic):
         if algo.critic_features == "plain":
             advantage = build_state_action_value(cfg.approximator, self.network_info).module
         self.cfg_actor_lr = float(algo.actor_lr)
+        episodic = algo.natural_gradient == "episodic"
+        self.env_steps = 0
+        if episodic:
+            self.flatten = False
+            backend = cfg.collector.backend
+            if backend != "local":
+                raise ConfigError(
+                    f"algo.natural_gradient='episodic' needs every episode from the policy it updates; "
+                    f"collector.backend={backend!r} collects one batch behind the learner: use "
+                    "collector.backend=local"
+                )
         self.natural = NaturalActorCriticUpdate(
             self.loss,
             self.critic_optimizer,
@@ -228,6 +398,9 @@ class NaturalActorCritic(GaussianActorCritic):
             fisher_rate=algo.fisher_rate,
             fisher_ridge=algo.fisher_ridge,
             grad_clip=self.grad_clip,
+            episodic_envs=int(cfg.env.num_envs) if episodic else None,
+            episodes_per_update=algo.episodes_per_update,
+            episodic_baseline=algo.episodic_baseline,
         )
 
     def sigma(self) -> torch.Tensor:
@@ -236,15 +409,21 @@ class NaturalActorCritic(GaussianActorCritic):
         return self.exploration.sigma * (exploration.high - exploration.low) / 2
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
+        episodic = self.natural.episodic
+        if episodic is not None and not bool(episodic.begun):
+            episodic.begin(from_reset=self.env_steps == data.numel())
         return self.natural(data, self.sigma())
 
     def observe(self, frames: int, env_steps: int) -> None:
         """As every learner's, and the actor's own step alpha_actor w (no optimizer) follows
         ``algo.lr_schedule`` too."""
         super().observe(frames, env_steps)
+        self.env_steps = env_steps
         self.natural.actor_lr = float(self.cfg_actor_lr) * self.lr_factor
 
     def optimizers(self) -> dict:
+        if self.natural.episodic is not None:
+            return {"critic": self.critic_optimizer}
         return {"critic": self.critic_optimizer, "advantage": self.natural.advantage_optimizer}
 
     def networks(self) -> dict:

@@ -274,14 +274,17 @@ class GaussianPolicyConfig(ExplorationConfig):
 @dataclass
 class NaturalActorCriticConfig(LearnerConfig):
     """The incremental natural actor-critic (Bhatnagar, Sutton, Ghavamzadeh & Lee 2009, Algorithm 3),
-    online; deck 000 slide 57's "natural policy gradient" with "compatible BFs for the critic".
+    online, or the episodic one (Peters & Schaal 2008, ``natural_gradient=episodic``); deck 000 slide
+    57's "natural policy gradient" with "compatible BFs for the critic".
 
     Delta_k = r_{k+1} + gamma V(x_{k+1}) - V(x_k); V(x; theta) <- theta + alpha_critic Delta_k dV/dtheta;
     advantage A_w(x, u) = psi(x, u)^T w with psi = grad_vartheta log pi(u|x) = (u - h(x)) / sigma^2 dh/dvartheta,
     w <- w + beta (Delta_k - A_w) psi; actor vartheta <- vartheta + alpha_actor w (w is the natural gradient
     F^-1 grad J, Kakade 2002). ``critic_features=plain``: A_w = phi([x, u])^T w on the ``approximator``
     group's features of [x, u], the actor along (F_k + ridge I)^-1 mean psi A_w with F_k a running
-    mean of psi psi^T. The critic V is the ``approximator`` group, the actor h the ``actor`` group.
+    mean of psi psi^T. ``natural_gradient=episodic``: (w, J) from the least squares R_i - b(x_0^i) =
+    (sum_t gamma^t psi_t)^T w + J over ``episodes_per_update`` whole episodes, then one actor step
+    vartheta += alpha_actor w. The critic V is the ``approximator`` group, the actor h the ``actor`` group.
     """
 
     name: str = "nac"
@@ -309,7 +312,16 @@ class NaturalActorCriticConfig(LearnerConfig):
     fisher_rate: float = setting(
         0.01, UNIT_OPEN_LOW
     )  # plain: F_k <- (1 - rate) F_k + rate mean psi psi^T (Bhatnagar et al.'s G, Algorithm 2)
-    fisher_ridge: float = setting(1e-3, POSITIVE)  # plain: (F_k + ridge I)^-1
+    fisher_ridge: float = setting(1e-3, POSITIVE)  # plain: (F_k + ridge I)^-1; episodic: (G / n + ridge I)^-1
+    natural_gradient: str = setting(
+        "incremental", choices=choices.NATURAL_GRADIENTS, state=True
+    )  # incremental (w by SGD on every transition, Bhatnagar et al. 2009) | episodic (w by least squares on whole episodes, Peters & Schaal 2008)
+    episodes_per_update: int = setting(
+        64, AT_LEAST_1
+    )  # episodic: finished episodes of the current policy per actor step
+    episodic_baseline: str = setting(
+        "constant", choices=choices.EPISODIC_BASELINES, state=True
+    )  # episodic: regress R_i (constant: the paper's J alone) or R_i - V(x_0) (critic: the TD critic's value)
     exploration: GaussianPolicyConfig = field(default_factory=GaussianPolicyConfig)
 
 
