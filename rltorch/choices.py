@@ -20,7 +20,8 @@ ADVANTAGE_FEATURES = ("compatible", "plain")  # the natural actor-critic's advan
 NATURAL_GRADIENTS = (
     "incremental",
     "episodic",
-)  # algo=nac: Bhatnagar et al.'s w or Peters & Schaal's episodic regression
+    "lstd",
+)  # algo=nac: Bhatnagar et al. 2009; Peters & Schaal 2008
 EPISODIC_BASELINES = ("constant", "critic")  # the episodic regression's baseline: J alone or V(x_0) + J
 ESTIMATORS = ("td0", "td_lambda")
 REPLAY_LOSSES = ("ddpg", "td3")

@@ -77,6 +77,13 @@ PRESETS = {
         "algo.critic_lr=0.5",
         "algo.actor_lr=0.2",
     ],
+    ("lqr", "nac_lstd"): [
+        *LQR_BASE,
+        "algo=nac",
+        "algo.natural_gradient=lstd",
+        "algo.lstd_forget=0.5",
+        "algo.actor_lr=0.1",
+    ],
     ("lqr", "actor_critic"): [
         *LQR_BASE,
         "algo=actor_critic",
@@ -107,6 +114,7 @@ NAMES = {
     "nac": "NAC, compatible critic (algo=nac)",
     "nac_plain": "NAC, plain critic (algo=nac critic_features=plain)",
     "nac_episodic": "episodic NAC (algo=nac natural_gradient=episodic)",
+    "nac_lstd": "LSTD-Q NAC (algo=nac natural_gradient=lstd)",
     "actor_critic": "vanilla actor-critic (algo=actor_critic, deck rule)",
 }
 

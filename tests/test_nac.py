@@ -17,7 +17,12 @@ import torch
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
-from rltorch.algorithms.nac import CompatibleFeatures, NaturalActorCriticUpdate
+from rltorch.algorithms.nac import (
+    CompatibleFeatures,
+    EpisodicNaturalActorCriticUpdate,
+    LSTDNaturalActorCriticUpdate,
+    NaturalActorCriticUpdate,
+)
 from rltorch.algorithms.networks import StateActionValue
 from rltorch.approximators import LinearPolicy, LinearV
 from rltorch.approximators.features import FeatureMap, FuzzyGrid, IdentityFeatures, MLPFeatures
@@ -301,8 +306,9 @@ def test_the_natural_actor_critic_converges_to_the_riccati_gain(k0):
         ["algo.critic_features=compatible"],
         ["algo.critic_features=plain"],
         ["algo.natural_gradient=episodic", "algo.episodes_per_update=8", "algo.episodic_baseline=critic"],
+        ["algo.natural_gradient=lstd", "algo.lstd_lambda=0.5", "algo.lstd_forget=0.5"],
     ],
-    ids=["compatible", "plain", "episodic"],
+    ids=["compatible", "plain", "episodic", "lstd"],
 )
 def test_nac_trains_checkpoints_and_resumes_through_the_app(tmp_path, features):
     overrides = [*QUIET, "algo=nac", *LQR, "algo.actor_odd=true", *features]
@@ -335,11 +341,11 @@ def test_nac_trains_checkpoints_and_resumes_through_the_app(tmp_path, features):
         (["algo=nac", "algo.fisher_rate=0"], r"algo.fisher_rate must be in \(0, 1\]"),
         (
             ["algo=nac", "algo.natural_gradient=episodic", "algo.critic_features=plain"],
-            "regresses returns on the compatible features",
+            "estimates w on the compatible features psi",
         ),
         (
             ["algo=nac", "algo.natural_gradient=episodic", "actor.hidden=[64,64]"],
-            "natural_gradient='episodic' keeps a",
+            "natural_gradient='episodic' keeps a 4481 x 4481 regression",
         ),
         (
             ["algo=nac", "algo.natural_gradient=episodic", "collector.backend=async"],
@@ -347,8 +353,17 @@ def test_nac_trains_checkpoints_and_resumes_through_the_app(tmp_path, features):
         ),
         (["algo=nac", "algo.episodes_per_update=0"], "algo.episodes_per_update must be"),
         (
-            ["algo=nac", "algo.natural_gradient=lstd"],
-            r"algo.natural_gradient='lstd' is not one of \['incremental', 'episodic'\]",
+            ["algo=nac", "algo.natural_gradient=lstd", "approximator=mlp"],
+            "natural_gradient='lstd' solves V's weights on fixed features",
+        ),
+        (
+            ["algo=nac", *LQR, "algo.natural_gradient=lstd", "algo.angle_tolerance=200"],
+            r"must be in \(0, 180\]",
+        ),
+        (["algo=nac", "algo.lstd_forget=1.5"], r"algo.lstd_forget must be in \[0, 1\]"),
+        (
+            ["algo=nac", "algo.natural_gradient=lstdq"],
+            r"algo.natural_gradient='lstdq' is not one of \['incremental', 'episodic', 'lstd'\]",
         ),
         (["algo=nac", "algo.episodic_baseline=zero"], r"algo.episodic_baseline='zero' is not one of"),
     ],
@@ -362,7 +377,7 @@ def test_bad_nac_input_is_one_clear_error(tmp_path, overrides, message):
 
 def episodic_nac(
     k0: float, copies: int, *, baseline: str = "constant", actor_lr: float = 0.0, episodes: int = 10**9
-) -> NaturalActorCriticUpdate:
+) -> EpisodicNaturalActorCriticUpdate:
     """The episodic form (Peters & Schaal 2008) with h = vartheta x, vartheta = -k0, and V on [x^2, 1]
     (set to the exact V_k0 for the critic baseline, then learned by TD with SGD 0.5)."""
     actor = TensorDictModule(LinearPolicy(IdentityFeatures(1), [-10.0], [10.0]), ["observation"], ["action"])
@@ -371,18 +386,17 @@ def episodic_nac(
     with torch.no_grad():
         actor.module.theta.fill_(-k0)
         critic.module.theta.copy_(torch.tensor([-p, -c]).view_as(critic.module.theta))
-    return NaturalActorCriticUpdate(
+    return EpisodicNaturalActorCriticUpdate(
         ActorCriticLoss(actor, critic, gamma=GAMMA),
         torch.optim.SGD(critic.parameters(), lr=0.5 if actor_lr else 0.0),
         actor_lr=actor_lr,
-        advantage_lr=0.05,
-        episodic_envs=copies,
+        num_envs=copies,
         episodes_per_update=episodes,
-        episodic_baseline=baseline,
+        baseline=baseline,
     )
 
 
-def episode_batch(rule: NaturalActorCriticUpdate, env: ScalarLQREnv, td, steps: int):
+def episode_batch(rule, env: ScalarLQREnv, td, steps: int):
     """``steps`` steps of every copy under u = h(x) + sigma eps, as a collector batch [copies, steps]."""
     policy = rule.loss.actor_network.module
     keys = ["observation", "action", ("next", "observation"), ("next", "reward")]
@@ -450,6 +464,67 @@ def test_the_episodic_natural_actor_critic_converges_to_the_riccati_gain(k0, bas
     last = torch.tensor(gains[-10:])
     assert abs(float(last.mean()) - exact) < 0.01, (gains[::5], exact)
     assert float((last - exact).abs().max()) < 0.03, (gains[-10:], exact)
+
+
+def lstd_nac(
+    k0: float, copies: int, *, lmbda: float = 0.0, actor_lr: float = 0.0
+) -> LSTDNaturalActorCriticUpdate:
+    """The LSTD-Q(lambda) form (Peters & Schaal 2008) with h = vartheta x, vartheta = -k0, V on [x^2, 1]."""
+    actor = TensorDictModule(LinearPolicy(IdentityFeatures(1), [-10.0], [10.0]), ["observation"], ["action"])
+    critic = TensorDictModule(LinearV(Powers([2, 0])), ["observation"], ["state_value"])
+    with torch.no_grad():
+        actor.module.theta.fill_(-k0)
+    return LSTDNaturalActorCriticUpdate(
+        ActorCriticLoss(actor, critic, gamma=GAMMA),
+        torch.optim.SGD(critic.parameters(), lr=0.0),
+        actor_lr=actor_lr,
+        num_envs=copies,
+        lmbda=lmbda,
+    )
+
+
+@pytest.mark.parametrize("lmbda", [0.0, 0.9])
+def test_lstd_q_gives_the_exact_value_and_natural_gradient(lmbda):
+    """Policy frozen at k = 0.3, 4 x 1,024 copies x 100 steps: LSTD-Q(lambda)'s w is F^-1 dJ/dvartheta
+    within 3 % and its v is the exact V_k = -(P_k x^2 + c_k) within 2 % (written into the critic), for
+    lambda 0 and 0.9: A_k(x, u) is psi^T w plus a term in eps^2 - 1 that neither psi nor phi(x) can
+    hold and that is uncorrelated with both, so the projection loses nothing of w."""
+    k = 0.3
+    p, c = PLANT.value(k, SIGMA, GAMMA)
+    estimates = []
+    for seed in range(4):
+        torch.manual_seed(seed)
+        rule = lstd_nac(k, 1024, lmbda=lmbda)
+        env = ScalarLQREnv(1024, max_steps=100, seed=1000 + seed)
+        data, _ = episode_batch(rule, env, env.reset(), 100)
+        rule(data, torch.tensor([SIGMA]))
+        assert gain(rule) == pytest.approx(k)
+        v, w = rule.lstd.solve()
+        torch.testing.assert_close(rule.loss.critic_network.module.theta.detach().reshape(-1), v.float())
+        estimates.append([float(w), *v.tolist()])
+    w, v_square, v_constant = torch.tensor(estimates).mean(0).tolist()
+    assert w == pytest.approx(-PLANT.natural_gradient(k, SIGMA, GAMMA), rel=0.03), estimates
+    assert v_square == pytest.approx(-p, rel=0.02) and v_constant == pytest.approx(-c, rel=0.02), estimates
+
+
+@pytest.mark.parametrize("k0", [0.1, 1.0, 1.6])
+def test_the_lstd_natural_actor_critic_converges_to_the_riccati_gain(k0):
+    """256 copies, batches of 10 steps, an actor step of 0.3 w whenever w keeps its direction (sign)
+    from one batch to the next, the statistics then started afresh: from below, above and far above,
+    the mean gain of batches 81-100 (256k env steps) is within 0.01 of K = 0.5884 and each within 0.03."""
+    _, exact = PLANT.riccati(GAMMA)
+    torch.manual_seed(0)
+    rule = lstd_nac(k0, 256, actor_lr=0.3)
+    env = ScalarLQREnv(256, max_steps=100, seed=1000)
+    td, gains = env.reset(), []
+    for _ in range(100):
+        data, td = episode_batch(rule, env, td, 10)
+        rule(data, torch.tensor([SIGMA]))
+        gains.append(gain(rule))
+    last = torch.tensor(gains[-20:])
+    assert int(rule.actor_steps) >= 30
+    assert abs(float(last.mean()) - exact) < 0.01, (gains[::10], exact)
+    assert float((last - exact).abs().max()) < 0.03, (gains[-20:], exact)
 
 
 def test_episodes_that_begin_before_the_first_update_or_under_an_older_policy_are_not_counted():

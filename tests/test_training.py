@@ -498,8 +498,10 @@ KILL_MOMENTS = [
         ["env=cartpole_cascade", "algo=cacla", "approximator=fuzzy", "actor=fuzzy"],
         ["algo=nac", "algo.natural_gradient=episodic", "algo.episodes_per_update=4", "env=lqr"]
         + ["actor=fuzzy", "actor.num_points=[3]", "approximator=fuzzy", "approximator.num_points=[9]"],
+        ["algo=nac", "algo.natural_gradient=lstd", "algo.lstd_lambda=0.5", "algo.lstd_forget=0.5", "env=lqr"]
+        + ["actor=fuzzy", "actor.num_points=[3]", "approximator=fuzzy", "approximator.num_points=[9]"],
     ],
-    ids=["approx_q", "cacla", "cleaning_robot", "cascade", "episodic_nac"],
+    ids=["approx_q", "cacla", "cleaning_robot", "cascade", "episodic_nac", "lstd_nac"],
 )
 def test_a_run_killed_at_any_moment_resumes_to_the_values_of_an_uninterrupted_one(
     tmp_path, monkeypatch, overrides

@@ -1,4 +1,4 @@
-"""The incremental natural actor-critic, ``algo=nac`` (deck 000 slide 57: "natural policy gradient to
+"""The natural actor-critics, ``algo=nac`` (deck 000 slide 57: "natural policy gradient to
 speed up learning; compatible BFs for the critic to guarantee convergence").
 
 The policy is the online actor-critic's Gaussian, pi(u|x) = N(h(x; vartheta), diag sigma^2) (slide 50;
@@ -38,7 +38,13 @@ w solves the least-squares regression (:class:`EpisodicNaturalGradient`)
 over ``episodes_per_update`` finished episodes, then vartheta += alpha_actor w once. The baseline b
 is 0 (``episodic_baseline=constant``, the paper's J alone) or the TD critic's V(x_0)
 (``critic``): any function of x_0 is uncorrelated with Phi_i (E[psi_t | history] = 0), so neither
-biases w, and a good V(x_0) removes the return's spread over random starts. Two caveats of the online form: psi is the score of the unclipped Gaussian (actions clipped at
+biases w, and a good V(x_0) removes the return's spread over random starts.
+
+``natural_gradient=lstd`` is their LSTD-Q(lambda) natural actor-critic (Table 1): Q(x, u) = phi(x)^T v +
+psi(x, u)^T w solved by least-squares TD on the ``approximator`` group's fixed features phi and psi
+(:class:`LSTDQ`), v written into V, and an actor step along w whenever w has turned by at most
+``angle_tolerance`` degrees since the previous batch; the statistics are then scaled by ``lstd_forget``.
+Two caveats of the online form: psi is the score of the unclipped Gaussian (actions clipped at
 the bounds bias it; keep the bounds wide), and of the sigma at update time (exact for a constant sigma).
 """
 
@@ -54,7 +60,14 @@ from rltorch.algorithms.networks import build_state_action_value
 from rltorch.algorithms.optim import make_optimizer, optimizer_step
 from rltorch.approximators.heads import LinearPolicy
 from rltorch.choices import EPISODIC_BASELINES
-from rltorch.errors import ConfigError, check_choice, check_integer, check_positive, check_probability
+from rltorch.errors import (
+    ConfigError,
+    check_choice,
+    check_integer,
+    check_number,
+    check_positive,
+    check_probability,
+)
 from rltorch.objectives.actor_critic import ActorCriticLoss
 
 MAX_PLAIN_PARAMETERS = 2048  # critic_features=plain keeps a P x P Fisher estimate of the actor's P parameters
@@ -118,22 +131,31 @@ class CompatibleFeatures:
         return torch.cat([grads[f"policy.{name}"].reshape(x.shape[0], -1) for name in self.names], -1)
 
 
+def solve_linear(matrix: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """matrix^-1 rhs by LU; where the matrix is singular (a parameter psi never moves, as the centre
+    core of an odd actor), the minimum-norm least-squares solution pinv(matrix) rhs. No ridge: LSTD's
+    matrix has entries of order (1 - gamma), so a ridge of 1e-3 shifted V's constant by 1 %."""
+    solution, info = torch.linalg.solve_ex(matrix, rhs)
+    if int(info) != 0 or not bool(torch.isfinite(solution).all()):
+        solution = torch.linalg.pinv(matrix) @ rhs
+    return solution
+
+
 class EpisodicNaturalGradient(nn.Module):
     """The episodic natural actor-critic's critic (Peters & Schaal 2008, Table 2): per env copy, the
     running sums Phi = sum_t gamma^t psi_t and R = sum_t gamma^t r_{t+1} of its current episode; at
     the episode's end, its row z = (Phi, 1) and target R - b(x_0) go into the normal equations
     G = sum_i z_i z_i^T, m = sum_i z_i (R_i - b_i) (float64, so memory is (P + 1)^2 whatever the
-    episode count); :meth:`solve` returns (w, J) = (G / n + ridge I)^-1 m / n.
+    episode count); :meth:`solve` returns (w, J) = (G / n)^-1 m / n (:func:`solve_linear`).
 
     Only episodes that start under the current policy count: :meth:`solve` (an actor step follows it)
     marks the copies' episodes in progress as stale, and they are dropped when they end (none are
     when every copy's episodes have the same length and a batch ends on their boundary)."""
 
-    def __init__(self, num_envs: int, num_parameters: int, gamma: float, ridge: float):
+    def __init__(self, num_envs: int, num_parameters: int, gamma: float):
         super().__init__()
         size = num_parameters + 1
         self.gamma = float(gamma)
-        self.ridge = float(ridge)
         self.register_buffer("score_sum", torch.zeros(num_envs, num_parameters, dtype=torch.float64))
         self.register_buffer("return_sum", torch.zeros(num_envs, dtype=torch.float64))
         self.register_buffer("baseline", torch.zeros(num_envs, dtype=torch.float64))
@@ -184,10 +206,7 @@ class EpisodicNaturalGradient(nn.Module):
     def solve(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(w [P], J): the regression over the episodes gathered since the last solve, which it clears."""
         count = max(int(self.episodes), 1)
-        eye = torch.eye(self.gram.shape[0], dtype=self.gram.dtype, device=self.gram.device)
-        solution, info = torch.linalg.solve_ex(self.gram / count + self.ridge * eye, self.moment / count)
-        if int(info) != 0:
-            solution = torch.full_like(self.moment, float("nan"))
+        solution = solve_linear(self.gram / count, self.moment / count)
         self.gram.zero_()
         self.moment.zero_()
         self.episodes.zero_()
@@ -195,10 +214,79 @@ class EpisodicNaturalGradient(nn.Module):
         return solution[:-1], solution[-1]
 
 
-class NaturalActorCriticUpdate(nn.Module):
-    """One step of the module docstring's rules, given the TD critic's loss (an :class:`ActorCriticLoss`
-    on the actor and V) and V's optimizer. Holds w (``compatible``) or the ``advantage`` module
-    (x, u) -> A_w [B, 1] with the running Fisher estimate (``plain``), and w's SGD optimizer."""
+class NaturalStep(nn.Module):
+    """What the three forms share: the TD critic's loss (an :class:`ActorCriticLoss` on the actor and V)
+    and V's optimizer, the compatible features psi, and the actor step vartheta += alpha_actor w."""
+
+    def __init__(
+        self,
+        loss: ActorCriticLoss,
+        critic_optimizer: torch.optim.Optimizer,
+        *,
+        actor_lr: float,
+        grad_clip: float | None = None,
+    ):
+        super().__init__()
+        self._loss = (loss,)  # held by the algorithm: not a second copy in the state dict
+        self.critic_optimizer = critic_optimizer
+        self.psi = CompatibleFeatures(loss.actor_network.module)
+        self.actor_lr = float(actor_lr)  # 0 freezes the actor (policy evaluation); the app asks > 0
+        if not self.actor_lr >= 0:
+            raise ConfigError(f"algo.actor_lr must be >= 0, got {actor_lr!r}")
+        self.grad_clip = grad_clip
+
+    @property
+    def loss(self) -> ActorCriticLoss:
+        return self._loss[0]
+
+    def step_actor(self, step: torch.Tensor) -> None:
+        """vartheta += alpha_actor ``step`` over the policy's trainable parameters (flattened in order)."""
+        with torch.no_grad():
+            offset = 0
+            for parameter in self.psi.parameters():
+                count = parameter.numel()
+                parameter.add_(self.actor_lr * step[offset : offset + count].view_as(parameter).to(parameter))
+                offset += count
+
+    def critic_step(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
+        """V's TD step on the batch (writes Delta as ``advantage``); its detached diagnostics."""
+        out = self.loss(data)
+        stats = {key: value.detach() for key, value in out.items() if key != "loss_actor"}
+        stats["grad_norm_critic"] = optimizer_step(
+            self.critic_optimizer,
+            out["loss_critic"],
+            list(self.loss.critic_network.parameters()),
+            self.grad_clip,
+        )
+        return stats
+
+    def begin(self, *, from_reset: bool) -> None:
+        """Before every batch: whether the copies started from their reset when the first one came."""
+
+    def optimizers(self) -> dict:
+        return {"critic": self.critic_optimizer}
+
+
+def _check_size(size: int, form: str, what: str) -> None:
+    if size > MAX_PLAIN_PARAMETERS:
+        raise ConfigError(
+            f"algo.natural_gradient={form!r} keeps a {size} x {size} {what} (at most {MAX_PLAIN_PARAMETERS} "
+            "entries a side): use a smaller actor or algo.natural_gradient=incremental"
+        )
+
+
+def _in_order(data: TensorDictBase, form: str) -> None:
+    if data.batch_dims != 2:
+        raise ValueError(
+            f"algo.natural_gradient={form!r} reads each env copy's steps in order: a batch of shape "
+            f"[copies, steps], got {tuple(data.shape)}"
+        )
+
+
+class NaturalActorCriticUpdate(NaturalStep):
+    """The incremental form (the module docstring's rules): holds w (``compatible``) or the
+    ``advantage`` module (x, u) -> A_w [B, 1] with the running Fisher estimate (``plain``), and w's
+    SGD optimizer."""
 
     def __init__(
         self,
@@ -211,42 +299,12 @@ class NaturalActorCriticUpdate(nn.Module):
         fisher_rate: float = 0.01,
         fisher_ridge: float = 1e-3,
         grad_clip: float | None = None,
-        episodic_envs: int | None = None,
-        episodes_per_update: int = 1,
-        episodic_baseline: str = "constant",
     ):
-        super().__init__()
-        self._loss = (loss,)  # held by the algorithm: not a second copy in the state dict
-        self.critic_optimizer = critic_optimizer
-        self.psi = CompatibleFeatures(loss.actor_network.module)
-        self.actor_lr = float(actor_lr)  # 0 freezes the actor (policy evaluation); the app asks > 0
-        if not self.actor_lr >= 0:
-            raise ConfigError(f"algo.actor_lr must be >= 0, got {actor_lr!r}")
+        super().__init__(loss, critic_optimizer, actor_lr=actor_lr, grad_clip=grad_clip)
         self.fisher_rate = check_probability(fisher_rate, "algo.fisher_rate")
         self.fisher_ridge = check_positive(fisher_ridge, "algo.fisher_ridge")
-        self.grad_clip = grad_clip
         size = self.psi.num_parameters
         self.compatible = advantage is None
-        self.episodic = None
-        if episodic_envs is not None:
-            if advantage is not None:
-                raise ConfigError(
-                    "algo.natural_gradient='episodic' regresses returns on the compatible features: it takes "
-                    "algo.critic_features=compatible, not 'plain'"
-                )
-            if size > MAX_PLAIN_PARAMETERS:
-                raise ConfigError(
-                    f"algo.natural_gradient='episodic' keeps a {size + 1} x {size + 1} regression over the "
-                    f"actor's {size} parameters (at most {MAX_PLAIN_PARAMETERS}): use a smaller actor or "
-                    "algo.natural_gradient=incremental"
-                )
-            self.episodic = EpisodicNaturalGradient(episodic_envs, size, loss.gamma, self.fisher_ridge)
-            self.episodes_per_update = check_integer(episodes_per_update, "algo.episodes_per_update", low=1)
-            self.episodic_baseline = check_choice(
-                episodic_baseline, "algo.episodic_baseline", EPISODIC_BASELINES
-            )
-            self.register_buffer("last_step_norm", torch.zeros(()))
-            self.register_buffer("last_episode_value", torch.zeros(()))
         if self.compatible:
             self.w = nn.Parameter(torch.zeros(size))
             parameters = [self.w]
@@ -266,9 +324,8 @@ class NaturalActorCriticUpdate(nn.Module):
             "sgd", parameters, check_positive(advantage_lr, "algo.advantage_lr")
         )
 
-    @property
-    def loss(self) -> ActorCriticLoss:
-        return self._loss[0]
+    def optimizers(self) -> dict:
+        return {"critic": self.critic_optimizer, "advantage": self.advantage_optimizer}
 
     def advantage_of(self, x: torch.Tensor, u: torch.Tensor, psi: torch.Tensor) -> torch.Tensor:
         """A_w(x, u) [B]: psi^T w, or the plain critic."""
@@ -291,14 +348,8 @@ class NaturalActorCriticUpdate(nn.Module):
 
     def forward(self, data: TensorDictBase, sigma: torch.Tensor) -> dict[str, torch.Tensor]:
         """V, w and actor steps on a batch of transitions; ``sigma`` [M]: the policy's std. Detached stats."""
-        if self.episodic is not None:
-            return self.episodic_forward(data, sigma)
         loss = self.loss
-        out = loss(data)
-        stats = {key: value.detach() for key, value in out.items() if key != "loss_actor"}
-        stats["grad_norm_critic"] = optimizer_step(
-            self.critic_optimizer, out["loss_critic"], list(loss.critic_network.parameters()), self.grad_clip
-        )
+        stats = self.critic_step(data)
         delta = data.get("advantage").reshape(-1)
         x = data.get(loss.tensor_keys.observation)
         x = x.reshape(-1, x.shape[-1]) if x.dtype.is_floating_point else x.reshape(-1)
@@ -316,37 +367,48 @@ class NaturalActorCriticUpdate(nn.Module):
         stats["vanilla_gradient_norm"] = (psi.T @ delta / psi.shape[0]).norm()
         return stats
 
-    def step_actor(self, step: torch.Tensor) -> None:
-        """vartheta += alpha_actor ``step`` over the policy's trainable parameters (flattened in order)."""
-        with torch.no_grad():
-            offset = 0
-            for parameter in self.psi.parameters():
-                count = parameter.numel()
-                parameter.add_(self.actor_lr * step[offset : offset + count].view_as(parameter).to(parameter))
-                offset += count
 
-    def episodic_forward(self, data: TensorDictBase, sigma: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The episodic form on a batch of every copy's consecutive steps [N, T]: b(x_t) before V's
-        TD step, V's step, the finished episodes into the regression, and once it holds
-        ``episodes_per_update`` episodes the actor step along its w."""
+class EpisodicNaturalActorCriticUpdate(NaturalStep):
+    """The episodic form (Peters & Schaal 2008, Table 2) on batches of every copy's consecutive steps
+    [N, T]: b(x_t) before V's TD step, V's step, the finished episodes into the regression
+    (:class:`EpisodicNaturalGradient`), and once it holds ``episodes_per_update`` episodes one actor
+    step along its w."""
+
+    def __init__(
+        self,
+        loss: ActorCriticLoss,
+        critic_optimizer: torch.optim.Optimizer,
+        *,
+        actor_lr: float,
+        num_envs: int,
+        episodes_per_update: int = 64,
+        baseline: str = "constant",
+        grad_clip: float | None = None,
+    ):
+        super().__init__(loss, critic_optimizer, actor_lr=actor_lr, grad_clip=grad_clip)
+        size = self.psi.num_parameters
+        _check_size(size + 1, "episodic", f"regression over the actor's {size} parameters")
+        self.episodic = EpisodicNaturalGradient(num_envs, size, loss.gamma)
+        self.episodes_per_update = check_integer(episodes_per_update, "algo.episodes_per_update", low=1)
+        self.baseline = check_choice(baseline, "algo.episodic_baseline", EPISODIC_BASELINES)
+        self.register_buffer("last_step_norm", torch.zeros(()))
+        self.register_buffer("last_episode_value", torch.zeros(()))
+
+    def begin(self, *, from_reset: bool) -> None:
+        if not bool(self.episodic.begun):
+            self.episodic.begin(from_reset=from_reset)
+
+    def forward(self, data: TensorDictBase, sigma: torch.Tensor) -> dict[str, torch.Tensor]:
         loss = self.loss
         keys = loss.tensor_keys
-        if data.batch_dims != 2:
-            raise ValueError(
-                f"algo.natural_gradient='episodic' reads each env copy's steps in order: a batch of shape "
-                f"[copies, steps], got {tuple(data.shape)}"
-            )
+        _in_order(data, "episodic")
         x = data.get(keys.observation)
         with torch.no_grad():
-            if self.episodic_baseline == "critic":
+            if self.baseline == "critic":
                 start_value = loss.value(x)
             else:
                 start_value = torch.zeros(data.shape, dtype=torch.float64)
-        out = loss(data)
-        stats = {key: value.detach() for key, value in out.items() if key != "loss_actor"}
-        stats["grad_norm_critic"] = optimizer_step(
-            self.critic_optimizer, out["loss_critic"], list(loss.critic_network.parameters()), self.grad_clip
-        )
+        stats = self.critic_step(data)
         u = data.get(keys.action)
         psi = self.psi(x.reshape(-1, x.shape[-1]), u.reshape(-1, u.shape[-1]), sigma)
         self.episodic.accumulate(
@@ -366,42 +428,209 @@ class NaturalActorCriticUpdate(nn.Module):
         return stats
 
 
+class LSTDQ(nn.Module):
+    """LSTD-Q(lambda) statistics of Peters & Schaal's (2008, Table 1) natural actor-critic: Q(x, u) =
+    phi(x)^T v + psi(x, u)^T w on hat_t = (phi(x_t), psi_t) and tilde_t = (phi(x_{t+1}), 0) (zero at a
+    termination), per copy a trace z (cleared at an episode's end):
+
+        z <- lambda z + hat_t,   A <- A + z (hat_t - gamma tilde_t)^T,   b <- b + z r_{t+1},   n <- n + 1
+
+    :meth:`solve` gives (v, w) = (A / n)^-1 b / n (:func:`solve_linear`); :meth:`forget` scales z, A, b
+    and n by beta."""
+
+    def __init__(self, num_envs: int, num_features: int, num_parameters: int, gamma: float, lmbda: float):
+        super().__init__()
+        size = num_features + num_parameters
+        self.num_features = int(num_features)
+        self.gamma, self.lmbda = float(gamma), float(lmbda)
+        self.register_buffer("trace", torch.zeros(num_envs, size, dtype=torch.float64))
+        self.register_buffer("a", torch.zeros(size, size, dtype=torch.float64))
+        self.register_buffer("b", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    @torch.no_grad()
+    def accumulate(
+        self,
+        phi: torch.Tensor,
+        next_phi: torch.Tensor,
+        psi: torch.Tensor,
+        reward: torch.Tensor,
+        terminated: torch.Tensor,
+        done: torch.Tensor,
+    ) -> None:
+        """phi, next_phi [N, T, F], psi [N, T, P], reward, terminated and done [N, T]."""
+        if phi.shape[0] != self.trace.shape[0]:
+            raise ValueError(
+                f"LSTD-Q tracks {self.trace.shape[0]} env copies, the batch has {phi.shape[0]} "
+                f"(shape {tuple(phi.shape[:2])}: [copies, steps] expected)"
+            )
+        hat = torch.cat([phi, psi], -1).double()
+        tilde = torch.cat([next_phi * ~terminated.unsqueeze(-1), torch.zeros_like(psi)], -1).double()
+        difference = hat - self.gamma * tilde
+        reward = reward.double()
+        for t in range(hat.shape[1]):
+            self.trace.mul_(self.lmbda).add_(hat[:, t])
+            self.a += self.trace.T @ difference[:, t]
+            self.b += self.trace.T @ reward[:, t]
+            self.trace[done[:, t]] = 0.0
+        self.count += hat.shape[0] * hat.shape[1]
+
+    @torch.no_grad()
+    def solve(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(v [F], w [P])."""
+        count = float(self.count.clamp_min(1.0))
+        solution = solve_linear(self.a / count, self.b / count)
+        return solution[: self.num_features], solution[self.num_features :]
+
+    @torch.no_grad()
+    def forget(self, beta: float) -> None:
+        for statistic in (self.trace, self.a, self.b, self.count):
+            statistic.mul_(beta)
+
+
+class LSTDNaturalActorCriticUpdate(NaturalStep):
+    """The LSTD-Q(lambda) form (Peters & Schaal 2008, Table 1): after every batch [N, T], (v, w) from
+    :class:`LSTDQ`, v written into V (the ``approximator`` group's linear head, on fixed features), and
+    the actor stepped along w when the angle between this w and the previous batch's is at most
+    ``angle_tolerance`` degrees (their step 5), after which the statistics are scaled by ``forget``."""
+
+    def __init__(
+        self,
+        loss: ActorCriticLoss,
+        critic_optimizer: torch.optim.Optimizer,
+        *,
+        actor_lr: float,
+        num_envs: int,
+        lmbda: float = 0.0,
+        forget: float = 0.0,
+        angle_tolerance: float = 5.0,
+        grad_clip: float | None = None,
+    ):
+        super().__init__(loss, critic_optimizer, actor_lr=actor_lr, grad_clip=grad_clip)
+        critic = loss.critic_network.module
+        features = getattr(critic, "features", None)
+        if features is None or any(p.requires_grad for p in features.parameters()):
+            raise ConfigError(
+                "algo.natural_gradient='lstd' solves V's weights on fixed features: it takes a linear "
+                "approximator (approximator=fuzzy, rbf, cmac or one_hot), not learned features (mlp)"
+            )
+        size = self.psi.num_parameters
+        _check_size(
+            critic.num_features + size, "lstd", "LSTD-Q system over V's features and the actor's parameters"
+        )
+        self.angle_tolerance = check_number(angle_tolerance, "algo.angle_tolerance", low=0.0, strict=True)
+        if self.angle_tolerance > 180:
+            raise ConfigError(f"algo.angle_tolerance must be in (0, 180] degrees, got {angle_tolerance!r}")
+        self.forget = float(forget)
+        if not 0.0 <= self.forget <= 1.0:
+            raise ConfigError(f"algo.lstd_forget must be in [0, 1], got {forget!r}")
+        self.lstd = LSTDQ(num_envs, critic.num_features, size, loss.gamma, lmbda)
+        self.register_buffer("previous", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("has_previous", torch.zeros((), dtype=torch.bool))
+        self.register_buffer("actor_steps", torch.zeros((), dtype=torch.int64))
+
+    def optimizers(self) -> dict:
+        return {}
+
+    def forward(self, data: TensorDictBase, sigma: torch.Tensor) -> dict[str, torch.Tensor]:
+        loss = self.loss
+        keys = loss.tensor_keys
+        _in_order(data, "lstd")
+        critic = loss.critic_network.module
+        x, next_x = data.get(keys.observation), data.get(("next", keys.observation))
+        u = data.get(keys.action)
+        with torch.no_grad():
+            phi, next_phi = critic.features(x), critic.features(next_x)
+        psi = self.psi(x.reshape(-1, x.shape[-1]), u.reshape(-1, u.shape[-1]), sigma)
+        self.lstd.accumulate(
+            phi,
+            next_phi,
+            psi.reshape(*data.shape, -1),
+            data.get(("next", keys.reward)).reshape(data.shape),
+            data.get(("next", keys.terminated)).reshape(data.shape),
+            data.get(("next", keys.done)).reshape(data.shape),
+        )
+        v, w = self.lstd.solve()
+        with torch.no_grad():
+            critic.theta.copy_(v.view_as(critic.theta))
+            out = loss(data)
+        stats = {key: value.detach() for key, value in out.items() if key != "loss_actor"}
+        norms = w.norm() * self.previous.norm()
+        cosine = (w @ self.previous / norms).clamp(-1.0, 1.0) if float(norms) > 0 else w.new_zeros(())
+        angle = torch.rad2deg(torch.arccos(cosine))
+        if bool(self.has_previous) and float(angle) <= self.angle_tolerance:
+            self.step_actor(w)
+            self.lstd.forget(self.forget)
+            self.actor_steps += 1
+            self.has_previous.fill_(False)
+        else:
+            self.previous.copy_(w)
+            self.has_previous.fill_(True)
+        stats["natural_gradient_norm"] = w.norm().float()
+        stats["w_angle_degrees"] = angle.float()
+        stats["actor_steps"] = self.actor_steps.float()
+        return stats
+
+
 class NaturalActorCritic(GaussianActorCritic):
-    """Actor h(x; vartheta) (``actor`` group) moved along the natural gradient w; critics V(x; theta)
-    (``approximator`` group) and A_w(x, u) (compatible, or the ``approximator`` group's features of
-    [x, u] with ``critic_features=plain``)."""
+    """Actor h(x; vartheta) (``actor`` group) moved along the natural gradient w; the critic V(x; theta)
+    (``approximator`` group) and w from the form of ``algo.natural_gradient``: incremental (A_w(x, u)
+    compatible, or on the ``approximator`` group's features of [x, u] with ``critic_features=plain``),
+    episodic or LSTD-Q(lambda)."""
 
     def __init__(self, cfg, info):
         super().__init__(cfg, info)
         algo = cfg.algo
-        advantage = None
-        if algo.critic_features == "plain":
-            advantage = build_state_action_value(cfg.approximator, self.network_info).module
         self.cfg_actor_lr = float(algo.actor_lr)
-        episodic = algo.natural_gradient == "episodic"
         self.env_steps = 0
-        if episodic:
-            self.flatten = False
-            backend = cfg.collector.backend
-            if backend != "local":
-                raise ConfigError(
-                    f"algo.natural_gradient='episodic' needs every episode from the policy it updates; "
-                    f"collector.backend={backend!r} collects one batch behind the learner: use "
-                    "collector.backend=local"
-                )
-        self.natural = NaturalActorCriticUpdate(
-            self.loss,
-            self.critic_optimizer,
-            actor_lr=algo.actor_lr,
-            advantage_lr=algo.advantage_lr,
-            advantage=advantage,
-            fisher_rate=algo.fisher_rate,
-            fisher_ridge=algo.fisher_ridge,
-            grad_clip=self.grad_clip,
-            episodic_envs=int(cfg.env.num_envs) if episodic else None,
-            episodes_per_update=algo.episodes_per_update,
-            episodic_baseline=algo.episodic_baseline,
-        )
+        form = algo.natural_gradient
+        common = {"actor_lr": algo.actor_lr, "grad_clip": self.grad_clip}
+        if form == "incremental":
+            advantage = None
+            if algo.critic_features == "plain":
+                advantage = build_state_action_value(cfg.approximator, self.network_info).module
+            self.natural = NaturalActorCriticUpdate(
+                self.loss,
+                self.critic_optimizer,
+                advantage_lr=algo.advantage_lr,
+                advantage=advantage,
+                fisher_rate=algo.fisher_rate,
+                fisher_ridge=algo.fisher_ridge,
+                **common,
+            )
+            return
+        if algo.critic_features != "compatible":
+            raise ConfigError(
+                f"algo.natural_gradient={form!r} estimates w on the compatible features psi: it takes "
+                f"algo.critic_features=compatible, not {algo.critic_features!r}"
+            )
+        backend = cfg.collector.backend
+        if backend != "local":
+            raise ConfigError(
+                f"algo.natural_gradient={form!r} reads each copy's steps in order from the policy it updates; "
+                f"collector.backend={backend!r} collects one batch behind the learner: use collector.backend=local"
+            )
+        self.flatten = False
+        num_envs = int(cfg.env.num_envs)
+        if form == "episodic":
+            self.natural = EpisodicNaturalActorCriticUpdate(
+                self.loss,
+                self.critic_optimizer,
+                num_envs=num_envs,
+                episodes_per_update=algo.episodes_per_update,
+                baseline=algo.episodic_baseline,
+                **common,
+            )
+        else:
+            self.natural = LSTDNaturalActorCriticUpdate(
+                self.loss,
+                self.critic_optimizer,
+                num_envs=num_envs,
+                lmbda=algo.lstd_lambda,
+                forget=algo.lstd_forget,
+                angle_tolerance=algo.angle_tolerance,
+                **common,
+            )
 
     def sigma(self) -> torch.Tensor:
         """The policy's std per action dimension: the exploration's fraction of the half-range."""
@@ -409,9 +638,7 @@ class NaturalActorCritic(GaussianActorCritic):
         return self.exploration.sigma * (exploration.high - exploration.low) / 2
 
     def update(self, data: TensorDictBase) -> dict[str, torch.Tensor]:
-        episodic = self.natural.episodic
-        if episodic is not None and not bool(episodic.begun):
-            episodic.begin(from_reset=self.env_steps == data.numel())
+        self.natural.begin(from_reset=self.env_steps == data.numel())
         return self.natural(data, self.sigma())
 
     def observe(self, frames: int, env_steps: int) -> None:
@@ -422,9 +649,7 @@ class NaturalActorCritic(GaussianActorCritic):
         self.natural.actor_lr = float(self.cfg_actor_lr) * self.lr_factor
 
     def optimizers(self) -> dict:
-        if self.natural.episodic is not None:
-            return {"critic": self.critic_optimizer}
-        return {"critic": self.critic_optimizer, "advantage": self.natural.advantage_optimizer}
+        return self.natural.optimizers()
 
     def networks(self) -> dict:
         return {**super().networks(), "advantage": self.natural}

@@ -274,7 +274,7 @@ class GaussianPolicyConfig(ExplorationConfig):
 @dataclass
 class NaturalActorCriticConfig(LearnerConfig):
     """The incremental natural actor-critic (Bhatnagar, Sutton, Ghavamzadeh & Lee 2009, Algorithm 3),
-    online, or the episodic one (Peters & Schaal 2008, ``natural_gradient=episodic``); deck 000 slide
+    online, or Peters & Schaal's (2008) episodic and LSTD-Q forms (``natural_gradient``); deck 000 slide
     57's "natural policy gradient" with "compatible BFs for the critic".
 
     Delta_k = r_{k+1} + gamma V(x_{k+1}) - V(x_k); V(x; theta) <- theta + alpha_critic Delta_k dV/dtheta;
@@ -284,7 +284,10 @@ class NaturalActorCriticConfig(LearnerConfig):
     group's features of [x, u], the actor along (F_k + ridge I)^-1 mean psi A_w with F_k a running
     mean of psi psi^T. ``natural_gradient=episodic``: (w, J) from the least squares R_i - b(x_0^i) =
     (sum_t gamma^t psi_t)^T w + J over ``episodes_per_update`` whole episodes, then one actor step
-    vartheta += alpha_actor w. The critic V is the ``approximator`` group, the actor h the ``actor`` group.
+    vartheta += alpha_actor w. ``natural_gradient=lstd``: (v, w) from LSTD-Q(lambda) on the features
+    (phi(x), psi(x, u)), V's weights set to v, an actor step when w turned by at most
+    ``angle_tolerance`` degrees since the previous batch. The critic V is the ``approximator`` group,
+    the actor h the ``actor`` group.
     """
 
     name: str = "nac"
@@ -312,16 +315,23 @@ class NaturalActorCriticConfig(LearnerConfig):
     fisher_rate: float = setting(
         0.01, UNIT_OPEN_LOW
     )  # plain: F_k <- (1 - rate) F_k + rate mean psi psi^T (Bhatnagar et al.'s G, Algorithm 2)
-    fisher_ridge: float = setting(1e-3, POSITIVE)  # plain: (F_k + ridge I)^-1; episodic: (G / n + ridge I)^-1
+    fisher_ridge: float = setting(1e-3, POSITIVE)  # plain: (F_k + ridge I)^-1
     natural_gradient: str = setting(
         "incremental", choices=choices.NATURAL_GRADIENTS, state=True
-    )  # incremental (w by SGD on every transition, Bhatnagar et al. 2009) | episodic (w by least squares on whole episodes, Peters & Schaal 2008)
+    )  # incremental (w by SGD on every transition, Bhatnagar et al. 2009) | episodic (w by least squares on whole episodes, Peters & Schaal 2008) | lstd (v and w by LSTD-Q(lambda), their Table 1)
     episodes_per_update: int = setting(
         64, AT_LEAST_1
     )  # episodic: finished episodes of the current policy per actor step
     episodic_baseline: str = setting(
         "constant", choices=choices.EPISODIC_BASELINES, state=True
     )  # episodic: regress R_i (constant: the paper's J alone) or R_i - V(x_0) (critic: the TD critic's value)
+    lstd_lambda: float = setting(0.0, UNIT)  # lstd: the trace decay lambda of LSTD-Q(lambda)
+    lstd_forget: float = setting(
+        0.0, UNIT
+    )  # lstd: z, A, b scaled by beta after each actor step (0: start afresh)
+    angle_tolerance: float = setting(
+        5.0, POSITIVE
+    )  # lstd: the actor steps when w turned by at most this many degrees since the previous batch (<= 180)
     exploration: GaussianPolicyConfig = field(default_factory=GaussianPolicyConfig)
 
 
