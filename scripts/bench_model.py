@@ -18,7 +18,9 @@ actor-critic with the DDPG loss); ``ddpg_dyna`` adds ``model=local_linear`` (hal
 imagined), ``ddpg_svg`` the model gradient alone (``model=local_linear model.dyna_ratio=0
 algo.actor_gradient=model``), ``ddpg_svg_dyna`` both, ``ddpg_dyna_mlp`` Dyna with the MLP ensemble.
 On the DC motor, ``cacla`` is ``experiment=dc_motor_actor_critic``, ``nac`` the natural actor-critic
-on the same preset (untuned) and ``cacla_svg`` that preset's actor moved along the model gradient
+on the same preset (untuned), ``nac_lstd`` the LSTD-Q(0.95) natural actor-critic on it (statistics never
+forgotten, an actor step of 0.05 w whenever w turned by at most 1 degree over a batch; tuned on seeds
+10-12) and ``cacla_svg`` that preset's actor moved along the model gradient
 (``model=local_linear model.dyna_ratio=0 algo.actor_gradient=model``, untuned); the replay learners there use the Pendulum-v1 settings on
 ``env=dc_motor_pendulum`` (untuned: a skeleton, not a tuned comparison).
 """
@@ -67,6 +69,15 @@ PRESETS = {
     },
     ("dc_motor", "cacla"): ["experiment=dc_motor_actor_critic"],
     ("dc_motor", "nac"): ["experiment=dc_motor_actor_critic", "algo=nac", "algo.optimizer=adam"],
+    ("dc_motor", "nac_lstd"): [
+        "experiment=dc_motor_actor_critic",
+        "algo=nac",
+        "algo.natural_gradient=lstd",
+        "algo.lstd_lambda=0.95",
+        "algo.lstd_forget=1.0",
+        "algo.angle_tolerance=1",
+        "algo.actor_lr=0.05",
+    ],
     ("dc_motor", "cacla_svg"): [
         "experiment=dc_motor_actor_critic",
         "model=local_linear",
@@ -82,6 +93,7 @@ NAMES = {
     "ddpg_dyna_mlp": "DDPG + Dyna (MLP ensemble)",
     "cacla": "CACLA (online, dc_motor_actor_critic)",
     "nac": "natural actor-critic (online)",
+    "nac_lstd": "LSTD-Q natural actor-critic (online)",
     "cacla_svg": "CACLA + model gradient (local linear, online)",
 }
 
