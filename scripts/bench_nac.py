@@ -18,7 +18,8 @@ Pendulum (``--envs pendulum``, not in the default run): the preset ``experiment=
 In tuning on seed 0 the natural actor-critic did not learn there (judged -1,200 to -1,260 after
 300k steps with actor_lr 0.01 to 10; 256 copies with actor_lr 1, advantage_lr 0.5 diverged): with
 |u| <= 2 and sigma = 1 most explored actions are clipped, and psi is the score of the unclipped
-Gaussian.
+Gaussian. ``nac_lstd`` on the pendulum is the LSTD-Q form with the DC motor's settings
+(scripts/bench_model.py), ``cacla`` the preset itself.
 """
 
 from __future__ import annotations
@@ -101,6 +102,17 @@ PRESETS = {
         "algo.exploration.start=0.5",
         "eval.every=0",
     ],
+    ("pendulum", "nac_lstd"): [
+        "experiment=pendulum_actor_critic",
+        "algo=nac",
+        "algo.natural_gradient=lstd",
+        "algo.lstd_lambda=0.95",
+        "algo.lstd_forget=1.0",
+        "algo.angle_tolerance=1",
+        "algo.actor_lr=0.05",
+        "eval.every=0",
+    ],
+    ("pendulum", "cacla"): ["experiment=pendulum_actor_critic", "eval.every=0"],
     ("pendulum", "actor_critic"): [
         "experiment=pendulum_actor_critic",
         "algo=actor_critic",
@@ -116,6 +128,7 @@ NAMES = {
     "nac_episodic": "episodic NAC (algo=nac natural_gradient=episodic)",
     "nac_lstd": "LSTD-Q NAC (algo=nac natural_gradient=lstd)",
     "actor_critic": "vanilla actor-critic (algo=actor_critic, deck rule)",
+    "cacla": "CACLA (experiment=pendulum_actor_critic)",
 }
 
 
