@@ -52,6 +52,14 @@ REPLAY = {
     "ddpg_svg_dyna": ["model=local_linear", "algo.actor_gradient=model"],
     "ddpg_dyna_mlp": ["model=mlp_ensemble"],
 }
+NAC_LSTD = [  # the LSTD-Q natural actor-critic on a fuzzy actor-critic preset (tuned on the DC motor, seeds 10-12)
+    "algo=nac",
+    "algo.natural_gradient=lstd",
+    "algo.lstd_lambda=0.95",
+    "algo.lstd_forget=1.0",
+    "algo.angle_tolerance=1",
+    "algo.actor_lr=0.05",
+]
 PRESETS = {
     **{
         ("pendulum", name): ["experiment=pendulum_actor_critic_replay", *extra]
@@ -69,15 +77,7 @@ PRESETS = {
     },
     ("dc_motor", "cacla"): ["experiment=dc_motor_actor_critic"],
     ("dc_motor", "nac"): ["experiment=dc_motor_actor_critic", "algo=nac", "algo.optimizer=adam"],
-    ("dc_motor", "nac_lstd"): [
-        "experiment=dc_motor_actor_critic",
-        "algo=nac",
-        "algo.natural_gradient=lstd",
-        "algo.lstd_lambda=0.95",
-        "algo.lstd_forget=1.0",
-        "algo.angle_tolerance=1",
-        "algo.actor_lr=0.05",
-    ],
+    ("dc_motor", "nac_lstd"): ["experiment=dc_motor_actor_critic", *NAC_LSTD],
     ("dc_motor", "cacla_svg"): [
         "experiment=dc_motor_actor_critic",
         "model=local_linear",

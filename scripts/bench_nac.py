@@ -35,6 +35,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from scripts.bench_model import NAC_LSTD  # noqa: E402
 from scripts.worker import fmt, run_worker  # noqa: E402
 
 GAMMA = 0.9
@@ -102,16 +103,7 @@ PRESETS = {
         "algo.exploration.start=0.5",
         "eval.every=0",
     ],
-    ("pendulum", "nac_lstd"): [
-        "experiment=pendulum_actor_critic",
-        "algo=nac",
-        "algo.natural_gradient=lstd",
-        "algo.lstd_lambda=0.95",
-        "algo.lstd_forget=1.0",
-        "algo.angle_tolerance=1",
-        "algo.actor_lr=0.05",
-        "eval.every=0",
-    ],
+    ("pendulum", "nac_lstd"): ["experiment=pendulum_actor_critic", *NAC_LSTD, "eval.every=0"],
     ("pendulum", "cacla"): ["experiment=pendulum_actor_critic", "eval.every=0"],
     ("pendulum", "actor_critic"): [
         "experiment=pendulum_actor_critic",

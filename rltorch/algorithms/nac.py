@@ -260,6 +260,13 @@ class NaturalStep(nn.Module):
         )
         return stats
 
+    def batch_scores(self, data: TensorDictBase, sigma: torch.Tensor) -> torch.Tensor:
+        """psi [N, T, P] of a batch of every copy's consecutive steps [N, T]."""
+        keys = self.loss.tensor_keys
+        x, u = data.get(keys.observation), data.get(keys.action)
+        psi = self.psi(x.reshape(-1, x.shape[-1]), u.reshape(-1, u.shape[-1]), sigma)
+        return psi.reshape(*data.shape, -1)
+
     def begin(self, *, from_reset: bool) -> None:
         """Before every batch: whether the copies started from their reset when the first one came."""
 
@@ -409,10 +416,8 @@ class EpisodicNaturalActorCriticUpdate(NaturalStep):
             else:
                 start_value = torch.zeros(data.shape, dtype=torch.float64)
         stats = self.critic_step(data)
-        u = data.get(keys.action)
-        psi = self.psi(x.reshape(-1, x.shape[-1]), u.reshape(-1, u.shape[-1]), sigma)
         self.episodic.accumulate(
-            psi.reshape(*data.shape, -1),
+            self.batch_scores(data, sigma),
             data.get(("next", keys.reward)).reshape(data.shape),
             data.get(("next", keys.done)).reshape(data.shape),
             start_value.reshape(data.shape),
@@ -538,14 +543,12 @@ class LSTDNaturalActorCriticUpdate(NaturalStep):
         _in_order(data, "lstd")
         critic = loss.critic_network.module
         x, next_x = data.get(keys.observation), data.get(("next", keys.observation))
-        u = data.get(keys.action)
         with torch.no_grad():
             phi, next_phi = critic.features(x), critic.features(next_x)
-        psi = self.psi(x.reshape(-1, x.shape[-1]), u.reshape(-1, u.shape[-1]), sigma)
         self.lstd.accumulate(
             phi,
             next_phi,
-            psi.reshape(*data.shape, -1),
+            self.batch_scores(data, sigma),
             data.get(("next", keys.reward)).reshape(data.shape),
             data.get(("next", keys.terminated)).reshape(data.shape),
             data.get(("next", keys.done)).reshape(data.shape),

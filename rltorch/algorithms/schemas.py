@@ -330,8 +330,8 @@ class NaturalActorCriticConfig(LearnerConfig):
         0.0, UNIT
     )  # lstd: z, A, b scaled by beta after each actor step (0: start afresh)
     angle_tolerance: float = setting(
-        5.0, POSITIVE
-    )  # lstd: the actor steps when w turned by at most this many degrees since the previous batch (<= 180)
+        5.0, (0, 180, True, False)
+    )  # lstd: the actor steps when w turned by at most this many degrees since the previous batch
     exploration: GaussianPolicyConfig = field(default_factory=GaussianPolicyConfig)
 
 
