@@ -30,6 +30,14 @@ plain-integer path (:func:`broadcast_shapes`; any other input, a trace, or Dynam
 own), so SymPy stays unloaded too. ``tests/test_deferred_compiler.py`` checks that an eager run
 loads neither and that compiled code gives the same results. ``RLTORCH_EAGER_DYNAMO=1`` turns
 both off.
+
+The same finder defers two libraries that TorchRL imports at start-up for features a run may not
+use (:data:`LIBRARIES`): ``mujoco`` (with ``glfw``, 0.2-0.3 s: ``torchrl.envs.custom``'s MuJoCo
+envs) and ``ray`` (0.4-0.7 s where it is installed: ``torchrl.data``'s Ray buffer). Each is created
+from its real spec with nothing run; the attributes the import system sets (``__file__``,
+``__path__``, ``__spec__``) answer without running it, and any other attribute (``__version__``
+included) or a submodule import runs the real module into that same object. A Fetch env or ``collector.backend=ray`` therefore loads them when it is
+built. ``RLTORCH_EAGER_IMPORTS=1`` imports them eagerly.
 """
 
 from __future__ import annotations
@@ -45,11 +53,14 @@ import weakref
 
 NAME = "torch._dynamo"
 OPT_OUT = "RLTORCH_EAGER_DYNAMO"
+LIBRARIES = ("mujoco", "ray")  # deferred with no names of their own: any attribute runs them
+LIBRARIES_OPT_OUT = "RLTORCH_EAGER_IMPORTS"
 _allowed: list = []  # allow_in_graph(fn) calls made before Dynamo loaded
 _disabled: weakref.WeakSet = weakref.WeakSet()  # deferred disable wrappers to resolve at load
 _torch_broadcast_shapes = None  # torch's own, once ours stood in for it
-_executing = threading.RLock()  # one thread executes the real module; the others wait for it
-_executor: int | None = None  # that thread, while it runs the module
+_executing = threading.RLock()  # one thread executes a real module; the others wait for it
+_executors: dict[str, int] = {}  # module name -> the thread running it, while it runs
+_deferred: set[str] = set()  # the module names the finder defers
 
 
 def loaded() -> bool:
@@ -169,55 +180,69 @@ def _use_own_broadcast_shapes(on: bool) -> None:
 
 
 class _DeferredModule(types.ModuleType):
-    """``torch._dynamo`` before it has executed; any missing attribute executes it."""
+    """A deferred module before it has executed; any missing attribute executes it."""
 
     def __getattr__(self, name: str):
-        if (
-            name.startswith("__") and name.endswith("__") and name != "__all__"
-        ) or _executor == threading.get_ident():
+        probe = self.__name__ == NAME and name.startswith("__") and name.endswith("__") and name != "__all__"
+        if probe or _executors.get(self.__name__) == threading.get_ident():
             raise AttributeError(name)  # the executing thread sees a partly run module, as in any import
         return getattr(_execute(self), name)
 
 
 def _execute(module: types.ModuleType) -> types.ModuleType:
-    """Runs the real ``torch._dynamo`` into ``module``; then the remembered registrations."""
+    """Runs the real module into ``module``; for ``torch._dynamo``, then the remembered registrations."""
     with _executing:
         return _execute_locked(module)
 
 
 def _execute_locked(module: types.ModuleType) -> types.ModuleType:
-    global _executor
-    if not isinstance(module, _DeferredModule) or _executor is not None:  # done, or this thread is running it
+    name = module.__name__
+    if not isinstance(module, _DeferredModule) or name in _executors:  # done, or this thread is running it
         return module
-    for name, value in DEFERRED.items():
-        if module.__dict__.get(name) is value:
-            del module.__dict__[name]
-    _use_own_broadcast_shapes(False)
-    _executor = threading.get_ident()
+    dynamo = name == NAME
+    if dynamo:
+        for key, value in DEFERRED.items():
+            if module.__dict__.get(key) is value:
+                del module.__dict__[key]
+        _use_own_broadcast_shapes(False)
+    _executors[name] = threading.get_ident()
     try:
         module.__spec__.loader.exec_module(module)
     finally:
-        _executor = None
+        del _executors[name]
     module.__class__ = types.ModuleType  # only now: another thread's lookup waits on the lock until here
-    for fn in _allowed:
-        module.allow_in_graph(fn)
-    _allowed.clear()
-    for wrapper in list(_disabled):
-        wrapper.resolve()
+    if dynamo:
+        for fn in _allowed:
+            module.allow_in_graph(fn)
+        _allowed.clear()
+        for wrapper in list(_disabled):
+            wrapper.resolve()
     return module
 
 
-class _Existing(importlib.abc.Loader):
-    """A submodule that executing ``torch._dynamo`` already imported: that module, not a second copy."""
+class _AfterParent(importlib.abc.Loader):
+    """A submodule of a deferred package: the package executes first, when the submodule is imported
+    (not when its spec is only looked up, as ``importlib.util.find_spec`` does); if that imported the
+    submodule already, the import gives that module, not a second copy."""
 
-    def __init__(self, module: types.ModuleType):
-        self.module, self.spec = module, module.__spec__
+    def __init__(self, parent: types.ModuleType, loader):
+        self.parent, self.loader, self.existing = parent, loader, None
 
     def create_module(self, spec):
-        return self.module
+        _execute(self.parent)
+        self.existing = sys.modules.get(spec.name)
+        if self.existing is None:
+            return self.loader.create_module(spec)
+        self.existing_spec = self.existing.__spec__
+        return self.existing
 
     def exec_module(self, module):
-        module.__spec__ = self.spec
+        if module is self.existing:
+            if module.__spec__ is not self.existing_spec:  # the import system set this lookup's spec
+                module.__spec__ = self.existing_spec
+            return
+        module.__spec__.loader = module.__loader__ = self.loader
+        self.loader.exec_module(module)
 
 
 class _DeferLoader(importlib.abc.Loader):
@@ -229,34 +254,47 @@ class _DeferLoader(importlib.abc.Loader):
 
     def exec_module(self, module):
         module.__spec__.loader = module.__loader__ = self.loader
-        module.__dict__.update(DEFERRED)
         module.__class__ = _DeferredModule
-        _use_own_broadcast_shapes(True)
+        if module.__name__ == NAME:
+            module.__dict__.update(DEFERRED)
+            _use_own_broadcast_shapes(True)
 
 
 class DynamoFinder(importlib.abc.MetaPathFinder):
-    """First on ``sys.meta_path``: defers ``torch._dynamo``; executes it before a submodule import."""
+    """First on ``sys.meta_path``: defers ``torch._dynamo`` and :data:`LIBRARIES`; executes a deferred
+    package before a submodule import."""
 
     def find_spec(self, name, path=None, target=None):
-        if name == NAME:
+        if name in _deferred:
             spec = importlib.machinery.PathFinder.find_spec(name, path)
             if spec is None or spec.loader is None:
                 return None
             spec.loader = _DeferLoader(spec.loader)
             return spec
-        if name.startswith(NAME + "."):
-            parent = sys.modules.get(NAME)
-            if isinstance(parent, _DeferredModule) and _executor != threading.get_ident():
-                _execute(parent)
-                if name in sys.modules:
-                    return importlib.machinery.ModuleSpec(name, _Existing(sys.modules[name]))
+        parent = sys.modules.get(name.rpartition(".")[0])
+        if isinstance(parent, _DeferredModule) and _executors.get(parent.__name__) != threading.get_ident():
+            spec = importlib.machinery.PathFinder.find_spec(name, path)
+            if spec is None or spec.loader is None:
+                return spec
+            spec.loader = _AfterParent(parent, spec.loader)
+            return spec
         return None
 
 
 def install() -> bool:
-    """Defers ``torch._dynamo`` unless it is loaded already or ``RLTORCH_EAGER_DYNAMO=1``."""
-    if os.environ.get(OPT_OUT, "") not in ("", "0") or NAME in sys.modules:
+    """Defers ``torch._dynamo`` unless it is loaded already or ``RLTORCH_EAGER_DYNAMO=1``, and each of
+    :data:`LIBRARIES` not loaded yet unless ``RLTORCH_EAGER_IMPORTS=1``; True if it defers any."""
+    if os.environ.get(OPT_OUT, "") in ("", "0") and NAME not in sys.modules:
+        _deferred.add(NAME)
+    if os.environ.get(LIBRARIES_OPT_OUT, "") in ("", "0"):
+        _deferred.update(name for name in LIBRARIES if name not in sys.modules)
+    if not _deferred:
         return False
     if not any(isinstance(finder, DynamoFinder) for finder in sys.meta_path):
         sys.meta_path.insert(0, DynamoFinder())
     return True
+
+
+def deferred(name: str) -> bool:
+    """True while ``name`` is a deferred module that has not executed."""
+    return isinstance(sys.modules.get(name), _DeferredModule)

@@ -2,15 +2,15 @@
 
     python scripts/bench_startup.py                         # 5 rounds, the four Pendulum presets
     python scripts/bench_startup.py --rounds 3 --presets gym_pendulum_mlp
-    python scripts/bench_startup.py --no-eager              # without the RLTORCH_EAGER_DYNAMO=1 column
+    python scripts/bench_startup.py --no-eager              # without the eager-imports column
 
 Each round runs, one after another in fresh processes: ``python -c "import torch"`` (its process
 wall time), then for each preset ``scripts/train.py experiment=P train.total_steps=1 logger=quiet``
 (one batch) and reads ``startup_s`` from its summary.json: process start to the first env step
 (imports, Hydra composition, building the envs and the algorithm, the collector). With
-``--eager`` (default) the same run again with ``RLTORCH_EAGER_DYNAMO=1``: torch's compiler stack
-imported as tensordict and TorchRL ask for it (:mod:`rltorch.deferred_compiler` off), which is
-how the app started before. Reported: the median over rounds of each, and each start-up as a
+``--eager`` (default) the same run again with ``RLTORCH_EAGER_DYNAMO=1 RLTORCH_EAGER_IMPORTS=1``:
+torch's compiler stack, MuJoCo and Ray imported as tensordict and TorchRL ask for them
+(:mod:`rltorch.deferred_compiler` off), which is how the app started before. Reported: the median over rounds of each, and each start-up as a
 multiple of the same rounds' median ``import torch`` (issue 21's goal: <= 1.5).
 
 Writes the table to results/bench_startup.md.
@@ -46,7 +46,8 @@ def import_torch_s() -> float:
 
 def startup_s(preset: str, run_dir: Path, eager: bool) -> float:
     experiment = [] if preset == "main" else [f"experiment={preset}"]
-    env = {**os.environ, "RLTORCH_EAGER_DYNAMO": "1" if eager else "0"}
+    flag = "1" if eager else "0"
+    env = {**os.environ, "RLTORCH_EAGER_DYNAMO": flag, "RLTORCH_EAGER_IMPORTS": flag}
     subprocess.run(
         [
             sys.executable,
@@ -75,7 +76,7 @@ def main(argv=None) -> list[dict]:
         "--eager",
         action=argparse.BooleanOptionalAction,
         default=True,
-        help="also each preset with RLTORCH_EAGER_DYNAMO=1 (the compiler imported eagerly)",
+        help="also each preset with RLTORCH_EAGER_DYNAMO=1 RLTORCH_EAGER_IMPORTS=1 (nothing deferred)",
     )
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "bench_startup.md")
     args = parser.parse_args(argv)
@@ -96,7 +97,7 @@ def main(argv=None) -> list[dict]:
         f"(min {min(torch_s):.2f}, max {max(torch_s):.2f}); torch {_version()}, {os.cpu_count()} CPUs.",
         "",
         "| preset | start-up s (median) | x import torch | "
-        + ("with RLTORCH_EAGER_DYNAMO=1 s | x import torch |" if args.eager else ""),
+        + ("nothing deferred s | x import torch |" if args.eager else ""),
         "|:---|---:|---:|" + ("---:|---:|" if args.eager else ""),
     ]
     rows = []

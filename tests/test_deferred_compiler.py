@@ -190,3 +190,50 @@ def test_a_submodule_import_or_four_threads_load_one_dynamo_and_the_opt_out_load
         RLTORCH_EAGER_DYNAMO="1",
     )
     assert out.strip() == "ok"
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+def test_mujoco_and_ray_run_only_when_used_and_then_as_one_module(tmp_path):
+    out = _forked(
+        f"""
+        import importlib.util, sys
+        import rltorch
+        from rltorch import deferred_compiler as dc
+        assert dc.deferred("mujoco") and dc.deferred("ray"), "the server ran mujoco or ray"
+        from rltorch.training import compose_config, train
+        cfg = compose_config(["experiment=pendulum_actor_critic_replay", "train.total_steps=64",
+                              "logger=quiet", "eval.episodes=2", "algo.learning_starts=32"])
+        train(cfg, {str(tmp_path / "run")!r})
+        assert dc.deferred("mujoco") and dc.deferred("ray"), "a Pendulum-v1 run ran mujoco or ray"
+        assert "glfw" not in sys.modules
+        mujoco = sys.modules["mujoco"]
+        assert mujoco.__file__.endswith("__init__.py") and mujoco.__spec__.name == "mujoco"
+        assert importlib.util.find_spec("mujoco.renderer") is not None and dc.deferred("mujoco"), "a lookup ran it"
+        from rltorch.envs import make_env
+        env = make_env("fetch_reach", batch_size=2)
+        assert not dc.deferred("mujoco") and sys.modules["mujoco"] is mujoco
+        assert env.reset()["observation"].shape == (2, 10)
+        assert mujoco.MjModel is sys.modules["mujoco._structs"].MjModel
+        import mujoco.renderer as renderer
+        assert renderer is sys.modules["mujoco.renderer"] is mujoco.renderer
+        ray = sys.modules["ray"]
+        import ray.util as util
+        assert not dc.deferred("ray") and sys.modules["ray"] is ray and util is ray.util
+        assert isinstance(ray.__version__, str) and callable(ray.init)
+        print("ok")
+        """,
+        tmp_path,
+    )
+    assert out.strip().endswith("ok")
+    out = _python(
+        """
+        import sys
+        import rltorch, torchrl.envs
+        from rltorch import deferred_compiler as dc
+        assert not dc.deferred("mujoco") and type(sys.modules["mujoco"]).__name__ == "module"
+        print("ok")
+        """,
+        RLTORCH_EAGER_IMPORTS="1",
+    )
+    assert out.strip() == "ok"
