@@ -3,7 +3,7 @@ natural actor-critic and the replay actor-critic with a model (Dyna, the model g
 side; prints a table of env steps and wall time to the goal.
 
     python scripts/bench_model.py [--envs pendulum dc_motor] [--learners ddpg ddpg_svg ...] [--seeds 0 1 2 3 4]
-                                  [--steps N]
+                                  [--steps N] [--override KEY=VALUE ...]
 
 Every run trains once in its own single-threaded process with a checkpoint every ``CHUNK[env]`` env
 steps (``--chunk`` overrides); each checkpoint's greedy policy is then judged on starts that neither
@@ -21,8 +21,11 @@ On the DC motor, ``cacla`` is ``experiment=dc_motor_actor_critic``, ``nac`` the 
 on the same preset (untuned), ``nac_lstd`` the LSTD-Q(0.95) natural actor-critic on it (statistics never
 forgotten, an actor step of 0.05 w whenever w turned by at most 1 degree over a batch; tuned on seeds
 10-12) and ``cacla_svg`` that preset's actor moved along the model gradient
-(``model=local_linear model.dyna_ratio=0 algo.actor_gradient=model``, untuned); the replay learners there use the Pendulum-v1 settings on
-``env=dc_motor_pendulum`` (untuned: a skeleton, not a tuned comparison).
+(``model=local_linear model.dyna_ratio=0 algo.actor_gradient=model``, untuned). The replay learners
+there are the Pendulum-v1 preset on ``env=dc_motor_pendulum`` from random starts with gamma 0.98 (the
+CACLA preset's), 16 copies, 64 env steps per batch, 0.25 updates per env step and rewards scaled by
+0.01 (CACLA's scale), over ``REPLAY_BUDGET`` (307,200 env steps, judged every 51,200): settings set once
+before any run and not tuned (seed 0 was the one run before the freeze).
 """
 
 from __future__ import annotations
@@ -60,6 +63,7 @@ NAC_LSTD = [  # the LSTD-Q natural actor-critic on a fuzzy actor-critic preset (
     "algo.angle_tolerance=1",
     "algo.actor_lr=0.05",
 ]
+REPLAY_BUDGET = (307_200, 51_200)  # the replay learners' env steps and checkpoint interval on the DC motor
 PRESETS = {
     **{
         ("pendulum", name): ["experiment=pendulum_actor_critic_replay", *extra]
@@ -71,6 +75,10 @@ PRESETS = {
             "env=dc_motor_pendulum",
             "+env.kwargs.random_start=true",
             "algo.gamma=0.98",
+            "env.num_envs=16",
+            "algo.frames_per_batch=64",
+            "algo.updates_per_step=0.25",
+            "algo.reward_scale=0.01",
             *extra,
         ]
         for name, extra in REPLAY.items()
@@ -119,7 +127,9 @@ def judged(env: str, cfg, parts) -> float:
     return dc_motor_swing_up(act, JUDGE_EPISODES[env]).success_rate
 
 
-def worker(env: str, learner: str, seed: int, steps: int, chunk: int, out: Path) -> dict:
+def worker(
+    env: str, learner: str, seed: int, steps: int, chunk: int, out: Path, extra: tuple[str, ...] = ()
+) -> dict:
     import torch
 
     from rltorch.training import checkpoint as ckpt
@@ -129,14 +139,18 @@ def worker(env: str, learner: str, seed: int, steps: int, chunk: int, out: Path)
     from rltorch.training.state import load_run_config, restore
 
     torch.set_num_threads(1)
-    overrides = PRESETS[(env, learner)] + [
-        f"seed={seed}",
-        f"train.total_steps={steps}",
-        "logger=quiet",
-        "eval.every=0",
-        f"checkpoint.every={chunk}",
-        f"checkpoint.keep={steps // chunk + 1}",
-    ]
+    overrides = (
+        PRESETS[(env, learner)]
+        + list(extra)
+        + [
+            f"seed={seed}",
+            f"train.total_steps={steps}",
+            "logger=quiet",
+            "eval.every=0",
+            f"checkpoint.every={chunk}",
+            f"checkpoint.keep={steps // chunk + 1}",
+        ]
+    )
     began = time.time()
     summary = train(compose_config(overrides), out)
     train_s = time.time() - began
@@ -169,8 +183,16 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--envs", nargs="+", default=["pendulum"], choices=list(STEPS))
     parser.add_argument("--learners", nargs="+", default=list(REPLAY), choices=list(NAMES))
-    parser.add_argument("--steps", type=int, default=0, help="env steps per run (default: STEPS[env])")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=0,
+        help="env steps per run (default: STEPS[env]; REPLAY_BUDGET for replay on the DC motor)",
+    )
     parser.add_argument("--chunk", type=int, default=0, help="env steps between judged checkpoints")
+    parser.add_argument(
+        "--override", nargs="+", default=[], help="config overrides after every learner's preset (tuning)"
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--max-steps", type=int, default=0, help=argparse.SUPPRESS)
@@ -180,7 +202,9 @@ def main() -> None:
     if args.worker:
         env, learner, chunk = args.worker.split(":")
         with tempfile.TemporaryDirectory() as tmp:
-            result = worker(env, learner, args.seed, args.max_steps, int(chunk), Path(tmp) / "run")
+            result = worker(
+                env, learner, args.seed, args.max_steps, int(chunk), Path(tmp) / "run", tuple(args.override)
+            )
         args.result.write_text(json.dumps(result))
         return
 
@@ -188,12 +212,14 @@ def main() -> None:
     print("judged at every checkpoint on unseen starts; 1 thread per process\n")
     rows = []
     for env in args.envs:
-        steps, chunk = args.steps or STEPS[env], args.chunk or CHUNK[env]
         for learner in args.learners:
             if (env, learner) not in PRESETS:
                 continue
+            budget = REPLAY_BUDGET if env == "dc_motor" and learner in REPLAY else (STEPS[env], CHUNK[env])
+            steps, chunk = args.steps or budget[0], args.chunk or budget[1]
             for seed in args.seeds:
-                result = run_worker(__file__, f"{env}:{learner}:{chunk}", seed, steps)
+                extra = ("--override", *args.override) if args.override else ()
+                result = run_worker(__file__, f"{env}:{learner}:{chunk}", seed, steps, extra)
                 result.update(env=env, learner=learner, seed=seed, steps=steps)
                 rows.append(result)
                 print(json.dumps({k: v for k, v in result.items() if k != "history"}), flush=True)
