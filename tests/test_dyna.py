@@ -5,6 +5,7 @@ resume of a run with a learned model, and the bad inputs."""
 from __future__ import annotations
 
 import copy
+import math
 
 import pytest
 import torch
@@ -136,6 +137,48 @@ def test_local_linear_models_predict_the_torch_pendulum_to_a_stated_error():
     model.add(*train_data)
     errors = one_step_error(model, *test_data)
     assert errors["observation_rmse"] < 0.025 and errors["reward_rmse"] < 0.15, errors
+
+
+def test_local_linear_models_step_the_dc_motors_wrapped_angle_across_the_wrap():
+    """The DC motor's observation is its state, theta wrapped to [-pi, pi). model=local_linear built for
+    it (7 x 7 RBFs) and fed 50,000 uniform transitions (about 400 of them across the wrap): on 20,000
+    others theta' is predicted to 1e-4 rad within 0.3 rad of the wrap as elsewhere (theta' - theta taken
+    modulo 2 pi; with the plain difference the mean error was 0.59 rad near the wrap and 0.065
+    elsewhere), and every prediction lies in [-pi, pi)."""
+    cfg = compose_config(
+        [
+            "experiment=pendulum_actor_critic_replay",
+            "env=dc_motor_pendulum",
+            "model=local_linear",
+            "logger=quiet",
+        ]
+    )
+    parts = build_parts(cfg, env_seed=0)
+    model, dynamics = parts.algorithm.dyna.model, parts.info.model
+    assert isinstance(model, LocalLinearDynamics) and model.periodic == (0,)
+
+    def transitions(count: int, seed: int):
+        generator = torch.Generator().manual_seed(seed)
+        state = torch.stack(
+            [
+                (2 * torch.rand(count, generator=generator) - 1) * math.pi,
+                (2 * torch.rand(count, generator=generator) - 1) * 20,
+            ],
+            -1,
+        )
+        action = 3 * (2 * torch.rand(count, 1, generator=generator) - 1)
+        next_state, reward = dynamics(state, action)
+        return state, action, next_state, reward.reshape(-1, 1)
+
+    train_rows = transitions(50_000, 1)
+    assert ((train_rows[2][:, 0] - train_rows[0][:, 0]).abs() > math.pi).sum() > 200
+    model.add(*train_rows)
+    state, action, next_state, _ = transitions(20_000, 2)
+    predicted, _ = model(state, action)
+    error = (predicted[:, 0] - next_state[:, 0]).abs()
+    near = state[:, 0].abs() > math.pi - 0.3
+    assert error[near].mean() < 1e-4 and error[~near].mean() < 1e-4, (error[near].mean(), error[~near].mean())
+    assert (predicted[:, 0] >= -math.pi).all() and (predicted[:, 0] < math.pi).all()
 
 
 def test_an_ensemble_member_sample_is_one_members_prediction():

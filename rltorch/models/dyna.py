@@ -74,12 +74,16 @@ def build_dyna(cfg_model, info, algorithm, name: str) -> Dyna | None:
             periodic=state.periodic,
             normalized=True,
         )
+        observation_is_state = isinstance(state.from_observation, nn.Identity)
         model = LocalLinearDynamics(
             OnInput(grid, state.from_observation, info.observation_dim),
             info.observation_dim,
             info.action_dim,
             ridge=float(cfg_model.ridge),
             refit_every=int(cfg_model.refit_every),
+            periodic=state.periodic if observation_is_state else (),
+            low=state.low,
+            high=state.high,
         )
     else:
         model = EnsembleDynamics(

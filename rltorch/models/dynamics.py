@@ -126,6 +126,11 @@ class LocalLinearDynamics(nn.Module):
     re-solved once ``refit_every`` transitions were added since the last solve (a Cholesky solve of
     N (1 + m + m (m + 1) / 2) unknowns, 735 for 7 x 7 centres on the pendulum: about 10 ms on one thread). A linear plant (the LQR) is inside the model class: A_i = A,
     B_i = B for every i (``tests/test_dyna.py``).
+
+    ``periodic``: entries of z that are periodic on [low, high) (the DC motor's wrapped angle), for
+    which z' - z is taken modulo the period into [-P / 2, P / 2) and z + Delta wrapped back into [low,
+    high): a step across the wrap is a small change, not a jump of 2 pi that the least squares would
+    spread over every local model around it.
     """
 
     def __init__(
@@ -136,9 +141,22 @@ class LocalLinearDynamics(nn.Module):
         *,
         ridge: float = 1e-3,
         refit_every: int = 1,
+        periodic: Sequence[int] = (),
+        low: torch.Tensor | None = None,
+        high: torch.Tensor | None = None,
     ):
         super().__init__()
         self.features = features
+        self.periodic = tuple(int(i) for i in periodic)
+        if self.periodic:
+            if low is None or high is None:
+                raise ValueError("periodic entries need the box low / high they wrap in")
+            index = torch.tensor(self.periodic)
+            self.register_buffer("periodic_index", index, persistent=False)
+            self.register_buffer("periodic_low", torch.as_tensor(low).float()[index], persistent=False)
+            self.register_buffer(
+                "period", (torch.as_tensor(high) - torch.as_tensor(low)).float()[index], persistent=False
+            )
         self.observation_dim, self.action_dim = int(observation_dim), int(action_dim)
         self.ridge, self.refit_every = float(ridge), int(refit_every)
         inputs = self.observation_dim + self.action_dim
@@ -171,13 +189,32 @@ class LocalLinearDynamics(nn.Module):
             (w.unsqueeze(-1) * quadratic.unsqueeze(-2)).flatten(-2),
         )
 
+    def difference(self, next_observation: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
+        """z' - z, the periodic entries modulo their period into [-P / 2, P / 2)."""
+        delta = next_observation - observation
+        if self.periodic:
+            index, period = self.periodic_index, self.period.to(delta.dtype)
+            wrapped = torch.remainder(delta[..., index] + period / 2, period) - period / 2
+            delta = delta.index_copy(-1, index, wrapped)
+        return delta
+
+    def advance(self, observation: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
+        """z + Delta, the periodic entries wrapped back into [low, low + P)."""
+        next_observation = observation + delta
+        if self.periodic:
+            index = self.periodic_index
+            low, period = self.periodic_low.to(delta.dtype), self.period.to(delta.dtype)
+            wrapped = low + torch.remainder(next_observation[..., index] - low, period)
+            next_observation = next_observation.index_copy(-1, index, wrapped)
+        return next_observation
+
     @torch.no_grad()
     def add(self, observation, action, next_observation, reward) -> None:
         """Adds a batch of real transitions to the sums; re-solves once ``refit_every`` were added since
         the last solve (and at the first batch)."""
         phi_f, phi_r = (phi.double() for phi in self.regressors(observation, action))
         self.gram_dynamics += phi_f.T @ phi_f
-        self.cross_dynamics += phi_f.T @ (next_observation - observation).double()
+        self.cross_dynamics += phi_f.T @ self.difference(next_observation, observation).double()
         self.gram_reward += phi_r.T @ phi_r
         self.cross_reward += phi_r.T @ reward.double()
         self.count += observation.shape[0]
@@ -198,7 +235,7 @@ class LocalLinearDynamics(nn.Module):
     def forward(self, observation: torch.Tensor, action: torch.Tensor, *, sample: bool = False):
         """(z' [B, d], r [B, 1]); ``sample`` is accepted and ignored (one model, no members)."""
         phi_f, phi_r = self.regressors(observation, action)
-        next_observation = observation + (phi_f @ self.weight_dynamics).to(observation.dtype)
+        next_observation = self.advance(observation, (phi_f @ self.weight_dynamics).to(observation.dtype))
         return next_observation, (phi_r @ self.weight_reward).to(observation.dtype)
 
 
