@@ -6,7 +6,7 @@ layers (``tests/test_layers.py`` walks every import, lazy ones included), and no
 
 1. ``errors``, ``choices``, ``compat``, ``deferred_compiler``, ``plots``, ``conf``: one error type, the
    allowed values, the TorchRL privates we touch, ``torch._dynamo`` loaded only when something
-   compiles (installed by ``import rltorch``), figures, the Hydra configs (YAML)
+   compiles and MuJoCo / Ray only when used (installed by ``import rltorch``), figures, the Hydra configs (YAML)
 2. ``settings`` (declared config fields), ``mdp`` (finite MDPs)
 3. ``control``: PID
 4. ``approximators`` (feature maps, heads, the action grid), ``exploration`` (schedules, policies)
