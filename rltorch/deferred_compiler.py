@@ -226,7 +226,8 @@ class _AfterParent(importlib.abc.Loader):
     submodule already, the import gives that module, not a second copy."""
 
     def __init__(self, parent: types.ModuleType, loader):
-        self.parent, self.loader, self.existing = parent, loader, None
+        self.parent, self.loader = parent, loader
+        self.existing = self.existing_spec = None  # a submodule the parent's execution imported, and its spec
 
     def create_module(self, spec):
         _execute(self.parent)
