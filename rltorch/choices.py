@@ -40,6 +40,7 @@ WANDB_MODES = ("offline", "online")
 OBJECTIVES = ("judged.return_mean", "judged.success_rate", "eval.return_mean", "eval.success_rate")
 EVAL_SUCCESS = ("last", "held")  # eval.success: at the last step, or held from eval.success_from
 DTYPES = ("float32", "float64")  # precision of a planning iterate
+OPTIMIZER_KERNELS = ("foreach", "fused")  # train.optimizer_kernels: torch's multi-tensor or fused steps
 PRECISIONS = (
     "fp32",
     "bf16",

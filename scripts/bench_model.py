@@ -13,8 +13,8 @@ swing-up, 100 % of the 100 starts near hanging down of ``dc_motor_swing_up`` (th
 ``scripts/bench_dc_motor_actor_critic.py``). Reported per run: the env steps of the first checkpoint
 at the goal, the wall time of the run when that checkpoint was written, the final judged value.
 
-Learners (``--learners``): ``ddpg`` is ``experiment=pendulum_actor_critic_replay`` (the replay
-actor-critic with the DDPG loss); ``ddpg_dyna`` adds ``model=local_linear`` (half of every minibatch
+Learners (``--learners``): ``ddpg`` is ``experiment=pendulum_actor_critic_replay algo.tau=0.005`` (the
+replay actor-critic with the DDPG loss, at the Polyak tau it had when these rows were measured); ``ddpg_dyna`` adds ``model=local_linear`` (half of every minibatch
 imagined), ``ddpg_svg`` the model gradient alone (``model=local_linear model.dyna_ratio=0
 algo.actor_gradient=model``), ``ddpg_svg_dyna`` both, ``ddpg_dyna_mlp`` Dyna with the MLP ensemble.
 On the DC motor, ``cacla`` is ``experiment=dc_motor_actor_critic``, ``nac`` the natural actor-critic
@@ -63,15 +63,15 @@ NAC_LSTD = [  # the LSTD-Q natural actor-critic on a fuzzy actor-critic preset (
     "algo.angle_tolerance=1",
     "algo.actor_lr=0.05",
 ]
+# the replay preset with the Polyak tau every published row of this benchmark was measured with
+# (the preset's own tau is 0.03 since 2026-12-25)
+REPLAY_BASE = ["experiment=pendulum_actor_critic_replay", "algo.tau=0.005"]
 REPLAY_BUDGET = (307_200, 51_200)  # the replay learners' env steps and checkpoint interval on the DC motor
 PRESETS = {
-    **{
-        ("pendulum", name): ["experiment=pendulum_actor_critic_replay", *extra]
-        for name, extra in REPLAY.items()
-    },
+    **{("pendulum", name): [*REPLAY_BASE, *extra] for name, extra in REPLAY.items()},
     **{
         ("dc_motor", name): [
-            "experiment=pendulum_actor_critic_replay",
+            *REPLAY_BASE,
             "env=dc_motor_pendulum",
             "+env.kwargs.random_start=true",
             "algo.gamma=0.98",

@@ -31,10 +31,12 @@ def bf16_units(monkeypatch):
     monkeypatch.setattr(base, "has_native_bf16", lambda device: True)
 
 
-def replayed_batch(overrides, precision: str):
+def replayed_batch(overrides, precision: str, kernels: str = "foreach"):
     """The learner of ``overrides`` (built from seed 0) and one prepared minibatch of random-action
-    transitions (env seed 0): the same for both precisions."""
-    cfg = compose_config([*QUIET, *overrides, f"train.precision={precision}"])
+    transitions (env seed 0): the same for both precisions and both optimizer kernels."""
+    cfg = compose_config(
+        [*QUIET, *overrides, f"train.precision={precision}", f"train.optimizer_kernels={kernels}"]
+    )
     torch.manual_seed(0)
     parts = build_parts(cfg, env_seed=0)
     algorithm = parts.algorithm
@@ -79,6 +81,33 @@ def test_a_bf16_update_computes_the_float32_gradients_to_bfloat16_precision(bf16
         assert not torch.is_autocast_enabled("cpu")
     with mixed.update_precision():
         assert torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16
+
+
+@pytest.mark.parametrize("overrides", NETWORK_LEARNERS, ids=lambda o: " ".join(o))
+def test_fused_optimizer_steps_follow_the_foreach_steps_to_round_off(overrides):
+    foreach, batch = replayed_batch(overrides, "fp32", "foreach")
+    fused, _ = replayed_batch(overrides, "fp32", "fused")
+    for optimizer in fused.optimizers().values():
+        for inner in getattr(optimizer, "optimizers", [optimizer]):
+            assert inner.defaults["fused"] and not inner.defaults["foreach"]
+    for algorithm in (foreach, fused):
+        torch.manual_seed(2)
+        for _ in range(20):
+            algorithm.update(batch)
+    moved = 0
+    for (name, a), b in zip(foreach.named_parameters(), fused.parameters(), strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-5, msg=name)
+        moved += int(not torch.equal(a, b))
+    assert moved >= 1  # another kernel (Adam's terms in another order), not the same one
+
+
+def test_an_unknown_optimizer_kernel_is_refused_listing_the_choices(tmp_path):
+    cfg = compose_config([*QUIET, "train.optimizer_kernels=triton"])
+    with pytest.raises(
+        ConfigError, match=r"train.optimizer_kernels='triton' is not one of \['foreach', 'fused'\]"
+    ):
+        train(cfg, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 def test_the_linear_head_keeps_float32_under_autocast():

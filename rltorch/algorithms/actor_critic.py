@@ -78,6 +78,7 @@ class GaussianActorCritic(Algorithm):
             self.critic_parameters,
             check_positive(algo.critic_lr, "algo.critic_lr"),
             "algo.critic_optimizer" if algo.get("critic_optimizer") else "algo.optimizer",
+            kernels=self.optimizer_kernels,
         )
         self.flatten = algo.estimator == "td0"
 
@@ -120,7 +121,10 @@ class ActorCritic(GaussianActorCritic):
             )
         super().__init__(cfg, info)
         self.actor_optimizer = make_optimizer(
-            cfg.algo.optimizer, self.actor_parameters, check_positive(cfg.algo.actor_lr, "algo.actor_lr")
+            cfg.algo.optimizer,
+            self.actor_parameters,
+            check_positive(cfg.algo.actor_lr, "algo.actor_lr"),
+            kernels=self.optimizer_kernels,
         )
 
     def actor_rule_options(self, algo) -> dict:

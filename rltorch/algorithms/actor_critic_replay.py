@@ -76,10 +76,16 @@ class ReplayActorCritic(Algorithm):
         self.actor_parameters = self.loss.actor_parameters()
         self.critic_parameters = self.loss.critic_parameters()
         self.actor_optimizer = make_optimizer(
-            "adam", self.actor_parameters, check_positive(algo.actor_lr, "algo.actor_lr")
+            "adam",
+            self.actor_parameters,
+            check_positive(algo.actor_lr, "algo.actor_lr"),
+            kernels=self.optimizer_kernels,
         )
         self.critic_optimizer = make_optimizer(
-            "adam", self.critic_parameters, check_positive(algo.critic_lr, "algo.critic_lr")
+            "adam",
+            self.critic_parameters,
+            check_positive(algo.critic_lr, "algo.critic_lr"),
+            kernels=self.optimizer_kernels,
         )
         self.replay_buffer = build_replay_buffer(
             algo, cfg.train.device, info, int(algo.frames_per_batch) // int(cfg.env.num_envs)

@@ -70,14 +70,14 @@ def build_target_updater(cfg_algo, loss: ApproxQLoss) -> HardUpdate | ForeachSof
     return None
 
 
-def build_optimizer(cfg_algo, loss: ApproxQLoss):
+def build_optimizer(cfg_algo, loss: ApproxQLoss, kernels: str = "foreach"):
     """One ``algo.optimizer`` at ``algo.lr``; with ``algo.head_optimizer`` / ``algo.head_lr`` set, the
     head theta gets its own optimizer and learning rate (:class:`HeadTrunkOptimizer`)."""
     check_choice(cfg_algo.optimizer, "algo.optimizer", OPTIMIZERS)
     lr = check_positive(cfg_algo.lr, "algo.lr")
     head_name, head_lr = cfg_algo.get("head_optimizer"), cfg_algo.get("head_lr")
     if head_name is None and head_lr is None:
-        return make_optimizer(cfg_algo.optimizer, loss.parameters(), lr)
+        return make_optimizer(cfg_algo.optimizer, loss.parameters(), lr, kernels=kernels)
     head_name = cfg_algo.optimizer if head_name is None else head_name
     check_choice(head_name, "algo.head_optimizer", OPTIMIZERS)
     head_lr = lr if head_lr is None else check_positive(head_lr, "algo.head_lr")
@@ -85,8 +85,8 @@ def build_optimizer(cfg_algo, loss: ApproxQLoss):
     for name, parameter in loss.named_parameters():
         (trunk if "features" in name.split(".") else head).append(parameter)
     return HeadTrunkOptimizer(
-        make_optimizer(head_name, head, head_lr, "algo.head_optimizer"),
-        make_optimizer(cfg_algo.optimizer, trunk, lr) if trunk else None,
+        make_optimizer(head_name, head, head_lr, "algo.head_optimizer", kernels),
+        make_optimizer(cfg_algo.optimizer, trunk, lr, kernels=kernels) if trunk else None,
     )
 
 
@@ -118,7 +118,7 @@ class ApproxQ(Algorithm):
         self.acting_policy = TensorDictSequential(self.greedy_policy, self.exploration)
         self.eval_policy = self.greedy_policy
         self.loss = build_loss(algo, self.value_network)
-        self.optimizer = build_optimizer(algo, self.loss)
+        self.optimizer = build_optimizer(algo, self.loss, self.optimizer_kernels)
         self.target_updater = build_target_updater(algo, self.loss)
         self.replay_buffer = build_replay_buffer(
             algo, cfg.train.device, info, int(algo.frames_per_batch) // int(cfg.env.num_envs)

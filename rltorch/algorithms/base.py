@@ -19,6 +19,7 @@ the loop (Tianshou's split of learning algorithm and acting policy):
 
 from __future__ import annotations
 
+import contextlib
 from typing import ClassVar
 
 import torch
@@ -73,6 +74,7 @@ class Algorithm(nn.Module):
             raise ConfigError(f"algo={algo.name!r} has no actor; drop actor={cfg.actor.name}")
         self.info = info
         self.precision = cfg.train.get("precision", "fp32")
+        self.optimizer_kernels = cfg.train.get("optimizer_kernels", "foreach")
         if self.precision != "fp32":
             self._check_precision(algo.name, str(cfg.train.get("device", "cpu")))
         self.exploration = None  # set by learners that explore with a schedule
@@ -215,8 +217,10 @@ class Algorithm(nn.Module):
     def update_precision(self):
         """The context ``update`` runs in: ``torch.autocast`` to bfloat16 under ``train.precision=bf16``
         (matrix products in bfloat16 with float32 accumulation, losses and weights in float32)."""
+        if self.precision != "bf16":
+            return contextlib.nullcontext()
         device = next(self.parameters(), torch.empty(0)).device.type
-        return torch.autocast(device, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+        return torch.autocast(device, dtype=torch.bfloat16)
 
     # -- the run's length and what it shows -----------------------------------------------------
     def budget(self, cfg) -> int:

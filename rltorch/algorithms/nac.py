@@ -306,6 +306,7 @@ class NaturalActorCriticUpdate(NaturalStep):
         fisher_rate: float = 0.01,
         fisher_ridge: float = 1e-3,
         grad_clip: float | None = None,
+        kernels: str = "foreach",
     ):
         super().__init__(loss, critic_optimizer, actor_lr=actor_lr, grad_clip=grad_clip)
         self.fisher_rate = check_probability(fisher_rate, "algo.fisher_rate")
@@ -328,7 +329,7 @@ class NaturalActorCriticUpdate(NaturalStep):
             self.register_buffer("fisher_steps", torch.zeros((), dtype=torch.int64))
         self.advantage_parameters = parameters
         self.advantage_optimizer = make_optimizer(
-            "sgd", parameters, check_positive(advantage_lr, "algo.advantage_lr")
+            "sgd", parameters, check_positive(advantage_lr, "algo.advantage_lr"), kernels=kernels
         )
 
     def optimizers(self) -> dict:
@@ -596,6 +597,7 @@ class NaturalActorCritic(GaussianActorCritic):
                 self.loss,
                 self.critic_optimizer,
                 advantage_lr=algo.advantage_lr,
+                kernels=self.optimizer_kernels,
                 advantage=advantage,
                 fisher_rate=algo.fisher_rate,
                 fisher_ridge=algo.fisher_ridge,

@@ -6,18 +6,27 @@ import math
 
 import torch
 
-from rltorch.choices import LR_SCHEDULES, OPTIMIZERS
+from rltorch.choices import LR_SCHEDULES, OPTIMIZER_KERNELS, OPTIMIZERS
 from rltorch.errors import check_choice, check_positive, check_probability
 
 
-def make_optimizer(name: str, parameters, lr: float, key: str = "algo.optimizer") -> torch.optim.Optimizer:
-    """Adam, or plain SGD (the decks' gradient step), at learning rate ``lr``; the multi-tensor
-    (``foreach``) kernels, bit-identical to the per-parameter loop and a quarter faster on CPU
-    (0.61 -> 0.47 ms per Adam step of a 3 x 256 MLP, one thread)."""
+def make_optimizer(
+    name: str, parameters, lr: float, key: str = "algo.optimizer", kernels: str = "foreach"
+) -> torch.optim.Optimizer:
+    """Adam, or plain SGD (the decks' gradient step), at learning rate ``lr``, stepped by
+    ``train.optimizer_kernels``:
+
+    - ``foreach``: the multi-tensor kernels, bit-identical to the per-parameter loop and a quarter
+      faster on CPU for large layers (0.61 -> 0.47 ms per Adam step of a 3 x 256 MLP, one thread);
+    - ``fused``: one fused kernel per step, equal to ``foreach`` to round-off only (Adam's
+      update is evaluated in another order: 3e-8 apart after 200 steps), 3.3 times faster for
+      small networks (139 -> 42 us per Adam step of a 64 x 64 MLP, one thread).
+    """
     check_choice(name, key, OPTIMIZERS)
+    check_choice(kernels, "train.optimizer_kernels", OPTIMIZER_KERNELS)
     parameters = list(parameters)
     optimizer = torch.optim.Adam if name == "adam" else torch.optim.SGD
-    return optimizer(parameters, lr=lr, foreach=True)
+    return optimizer(parameters, lr=lr, **{kernels: True})
 
 
 class LearningRateSchedule:

@@ -286,8 +286,12 @@ class SAC(Algorithm):
         groups = [{"params": self.actor_parameters, "lr": float(algo.actor_lr)}]
         if not self.loss.fixed_alpha:
             groups.append({"params": [self.loss.log_alpha], "lr": float(algo.alpha_lr)})
-        self.actor_optimizer = make_optimizer("adam", groups, float(algo.actor_lr))
-        self.critic_optimizer = make_optimizer("adam", self.critic_parameters, float(algo.critic_lr))
+        self.actor_optimizer = make_optimizer(
+            "adam", groups, float(algo.actor_lr), kernels=self.optimizer_kernels
+        )
+        self.critic_optimizer = make_optimizer(
+            "adam", self.critic_parameters, float(algo.critic_lr), kernels=self.optimizer_kernels
+        )
         self.replay_buffer = build_replay_buffer(
             algo, cfg.train.device, info, int(algo.frames_per_batch) // int(cfg.env.num_envs)
         )

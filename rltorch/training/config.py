@@ -295,6 +295,9 @@ class TrainConfig:
     precision: str = setting(
         "fp32", choices=choices.PRECISIONS
     )  # fp32 | bf16: the updates' matrix products in bfloat16 (torch.autocast; weights, optimizer states, acting and evaluation stay float32); network learners only
+    optimizer_kernels: str = setting(
+        "foreach", choices=choices.OPTIMIZER_KERNELS
+    )  # foreach (bit-identical to the per-parameter loop) | fused (one kernel per step: 3.3x faster Adam on a 64 x 64 MLP, equal to round-off)
 
 
 @dataclass
