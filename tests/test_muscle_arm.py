@@ -145,6 +145,11 @@ def test_the_hold_counter_success_and_the_reward():
     far = state(target=(0.5, 0.0), held=5.0).unsqueeze(0)
     assert float(env.dynamics(far, u)[0][0, 10]) == 0.0
 
+    rewarded = arm(pressure_cost=0.1, distance_cost=10.0, hold_reward=1.5)
+    inside = with_target_near_the_end(3.0)
+    assert float(rewarded.dynamics(inside, u)[1]) == pytest.approx(float(env.dynamics(inside, u)[1]) + 1.5)
+    assert float(rewarded.dynamics(far, u)[1]) == float(env.dynamics(far, u)[1])  # outside the ring: no bonus
+
 
 def test_joint_stops_are_inelastic():
     env = arm()
@@ -185,6 +190,7 @@ def test_batched_steps_equal_per_copy_steps_and_the_snapshot_restores_the_draws(
         ({"target_high": [1.0, 2.5]}, r"target_low\[1\]"),
         ({"target_low": [-1.0, -0.3]}, r"target_low\[1\]"),
         ({"tolerance": 0.0}, "tolerance"),
+        ({"hold_reward": -1.0}, "hold_reward"),
         ({"render_size": 2}, "render_size"),
         ({"max_steps": 0}, "max_steps"),
     ],

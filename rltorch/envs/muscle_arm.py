@@ -114,8 +114,10 @@ class MuscleArmEnv(BatchedTorchEnv):
     U[-start_spread, start_spread]^2 (0.1 rad), the muscles empty. ``held`` counts the steps in a row
     with |e - target| <= ``tolerance`` (2 cm), capped at hold_steps = round(``hold_time`` / dt) (1 s:
     20 steps); ``is_success`` = held >= hold_steps. Reward of (x, u, x') = -``distance_cost`` |e' -
-    target| (10 per m) - ``pressure_cost`` sum(u) (0.02 per bar): both pressures of a pair are free,
-    so stiffness is a choice of the learner, at a price. Episodes never terminate; truncated at
+    target| (10 per m) - ``pressure_cost`` sum(u) (0.02 per bar) + ``hold_reward`` [|e' - target| <=
+    tolerance] (0 by default; the TD3 preset's 1 makes the 2 cm ring worth more than the pressure
+    that holds the arm there): both pressures of a pair are free, so stiffness is a choice of the
+    learner, at a price. Episodes never terminate; truncated at
     ``max_steps`` = 100 (5 s). Observation [q, w, p (bar), target - e, target, held / hold_steps] in a
     box (joint speeds bounded by ``max_speed`` for scaling only).
     """
@@ -149,6 +151,7 @@ class MuscleArmEnv(BatchedTorchEnv):
         hold_time: float = 1.0,
         distance_cost: float = 10.0,
         pressure_cost: float = 0.02,
+        hold_reward: float = 0.0,
         max_speed: float = 10.0,
         max_steps: int = 100,
         render_size: int | None = None,
@@ -209,6 +212,7 @@ class MuscleArmEnv(BatchedTorchEnv):
         self.hold_steps = max(1, round(self.hold_time / self.dt))
         self.distance_cost = check_number(distance_cost, "distance_cost", low=0.0)
         self.pressure_cost = check_number(pressure_cost, "pressure_cost", low=0.0)
+        self.hold_reward = check_number(hold_reward, "hold_reward", low=0.0)
         self.max_speed = check_number(max_speed, "max_speed", low=0.0, strict=True)
         self.render_size = (
             None
@@ -426,6 +430,8 @@ class MuscleArmEnv(BatchedTorchEnv):
         )
         next_state = torch.cat([q, w, pressure(self.dt), target, held], -1)
         reward = -self.distance_cost * distance - self.pressure_cost * u.sum(-1, keepdim=True)
+        if self.hold_reward:
+            reward = reward + self.hold_reward * (distance <= self.tolerance).to(reward.dtype)
         return next_state, reward
 
     def observation_from_state(self, state: torch.Tensor) -> torch.Tensor:
