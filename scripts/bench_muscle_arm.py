@@ -1,6 +1,6 @@
 """Benchmark: the actor-critics against the joint-space PID reference on env=muscle_arm (reach and hold).
 
-    python scripts/bench_muscle_arm.py [--seeds 100 101 102 103 104] [--steps 200000] [--replay-steps 20000]
+    python scripts/bench_muscle_arm.py [--seeds 100 101 102 103 104] [--steps 200000] [--replay-steps 40000]
                                        [--only PRESET ...] [--quick] [--references-only] [--figure]
 
 Every policy is judged on the same 100 targets that no training or evaluation saw: the first reset of a
@@ -14,7 +14,8 @@ bar s), the mean final distance and the mean return. Learners (one run
 per seed): ``experiment=muscle_arm_actor_critic`` (CACLA, MLP critic), ``muscle_arm_averaging_critic``
 (CACLA, averaging-network critic) and ``muscle_arm_actor_critic_replay`` (TD3). References: the PID
 (``rltorch.control.MuscleArmPID``, default gains, co-contraction 2.5 bar) and a uniformly random
-pressure policy. Writes results/muscle_arm/bench_muscle_arm.md and .json. One thread, one run at a time.
+pressure policy. Writes results/muscle_arm/bench_muscle_arm.md and .json (the presets of ``--only`` and
+seeds other than the default in the name). One thread, one run at a time.
 ``--figure``: only the PID's reach of the first judged target, distance and pressures against time
 (docs/img/muscle_arm_reach.png).
 """
@@ -217,7 +218,7 @@ def main() -> None:
     )
     parser.add_argument("--seeds", type=int, nargs="+", default=[100, 101, 102, 103, 104])
     parser.add_argument("--steps", type=int, default=200_000, help="env steps per online (CACLA) run")
-    parser.add_argument("--replay-steps", type=int, default=20_000, help="env steps per replay (TD3) run")
+    parser.add_argument("--replay-steps", type=int, default=40_000, help="env steps per replay (TD3) run")
     parser.add_argument("--quick", action="store_true", help="one seed, 4,096 steps: the plumbing only")
     parser.add_argument("--references-only", action="store_true", help="only the PID and the random policy")
     parser.add_argument(
@@ -263,6 +264,8 @@ def main() -> None:
     if not args.quick and not args.references_only:
         OUT_DIR.mkdir(parents=True, exist_ok=True)
         stem = "bench_muscle_arm" + "".join(f"-{preset}" for preset in args.only or ())
+        if args.seeds != parser.get_default("seeds"):
+            stem += "-seeds-" + "-".join(str(seed) for seed in seeds)  # a run on other seeds keeps the first
         (OUT_DIR / f"{stem}.md").write_text(text)
         (OUT_DIR / f"{stem}.json").write_text(json.dumps([{"policy": n, **r} for n, r in rows]))
 
