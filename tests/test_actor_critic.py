@@ -647,3 +647,95 @@ def test_a_learning_rate_schedule_scales_every_rate_of_the_learner_and_a_bad_one
     ]:
         with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
             train(compose_config([*overrides, bad]), tmp_path / bad.split("=")[0])
+
+
+@pytest.mark.parametrize("loss", ["ddpg", "td3"])
+def test_the_averaging_critic_pulls_each_head_entry_toward_the_targets_that_weight_it(loss):
+    """algo.update=averaging on the replay form: dL/dtheta_i = -mean_b w_bi (y_b - theta_i) (deck 001's
+    averaging rule, one per critic), no gradient for a frozen trunk, and Q(x, u) = w^T theta reported."""
+    cfg = compose_config(
+        [
+            *QUIET,
+            "algo=actor_critic_replay",
+            f"algo.loss={loss}",
+            "algo.policy_noise=0",
+            "algo.gamma=0.9",
+            "algo.update=averaging",
+            "algo.trunk=frozen",
+            "approximator=averaging_mlp",
+        ]
+    )
+    env = build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+    algorithm = build_algorithm(cfg, env_info(cfg.env, env))
+    with torch.no_grad():
+        for critic in algorithm.loss.critics:
+            critic.head.theta.uniform_(-2.0, 0.0)
+    data = _random_transitions()
+    y = algorithm.loss.targets(data).squeeze(-1)
+    value, meta = algorithm.loss.loss_critic(data)
+    value.backward()
+    x = torch.cat([data["observation"], data["action"]], -1)
+    for critic in algorithm.loss.critics:
+        with torch.no_grad():
+            w = critic.head.features(x)
+            theta = critic.head.theta.squeeze(-1)
+        assert torch.allclose(w.sum(-1), torch.ones(len(w))) and bool((w >= 0).all())
+        expected = -(w * (y.unsqueeze(-1) - theta)).mean(0)
+        assert torch.allclose(critic.head.theta.grad.squeeze(-1), expected, atol=1e-7)
+        trunk = [p for name, p in critic.named_parameters() if not name.endswith("theta")]
+        assert trunk and all(p.grad is None for p in trunk)
+    first = algorithm.loss.critics[0]
+    with torch.no_grad():
+        assert torch.allclose(meta["pred_value"], first(data["observation"], data["action"]), atol=1e-6)
+    assert len(algorithm.loss.critics) == (2 if loss == "td3" else 1)
+
+
+def test_the_averaging_critic_refuses_features_that_are_not_normalized():
+    cfg = compose_config([*QUIET, "algo=actor_critic_replay", "algo.update=averaging", "approximator=mlp"])
+    env = build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+    with pytest.raises(ConfigError, match=r"algo.update=averaging needs normalized .*averaging_mlp") as error:
+        build_algorithm(cfg, env_info(cfg.env, env))
+    assert "\n" not in str(error.value)
+
+
+def test_the_averaging_critics_standard_trunk_follows_the_td_loss_with_the_head_held():
+    """algo.trunk=standard: the head's gradient is the averaging rule's alone, the trunk's that of
+    mean (w^T theta - y)^2 with theta held fixed."""
+    overrides = [*QUIET, "algo=actor_critic_replay", "algo.loss=ddpg", "algo.update=averaging"]
+    cfg = compose_config([*overrides, "algo.trunk=standard", "approximator=averaging_mlp"])
+    env = build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+    algorithm = build_algorithm(cfg, env_info(cfg.env, env))
+    critic = algorithm.loss.critics[0]
+    with torch.no_grad():
+        critic.head.theta.uniform_(-2.0, 0.0)
+    data = _random_transitions()
+    y = algorithm.loss.targets(data)
+    algorithm.loss.loss_critic(data)[0].backward()
+    x = torch.cat([data["observation"], data["action"]], -1)
+    trunk = [p for name, p in critic.named_parameters() if not name.endswith("theta")]
+    with torch.no_grad():
+        w = critic.head.features(x)
+        theta = critic.head.theta.squeeze(-1)
+        expected_head = -(w * (y - theta)).mean(0)
+    assert torch.allclose(critic.head.theta.grad.squeeze(-1), expected_head, atol=1e-7)
+    expected_trunk = torch.autograd.grad(
+        ((critic.head.features(x) @ theta).unsqueeze(-1) - y).square().mean(), trunk
+    )
+    for parameter, expected in zip(trunk, expected_trunk, strict=True):
+        assert torch.allclose(parameter.grad, expected, atol=1e-7)
+
+
+def test_the_prototype_critic_refuses_the_schedules_only_q_learning_runs():
+    overrides = [*QUIET, "algo=actor_critic_replay", "algo.update=averaging", "approximator=prototype_rbf"]
+    env = None
+    for extra in ("approximator.trunk_updates=100", "approximator.temperature_end=0.1"):
+        cfg = compose_config([*overrides, extra])
+        env = env or build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+        with pytest.raises(
+            ConfigError, match=r"trunk_updates and approximator.temperature_end are schedules"
+        ):
+            build_algorithm(cfg, env_info(cfg.env, env))
+    cfg = compose_config([*overrides, "approximator.load_balance=0.03"])
+    algorithm = build_algorithm(cfg, env_info(cfg.env, env))
+    value, _ = algorithm.loss.loss_critic(_random_transitions())
+    assert torch.isfinite(value)

@@ -6,7 +6,8 @@ actor h(x; vartheta) (any approximator) moves along dQ/du: loss -Q(x, h(x)) (Sil
 the deterministic counterpart of slide 51's move toward actions that did better than predicted.
 Exploration is the same Gaussian u = clip(h(x) + N(0, sigma^2)) as the online form (plus uniform
 random actions with ``exploration.random_prob``). ``loss=td3`` adds twin critics, target
-smoothing and a delayed actor (Fujimoto et al. 2018). The losses are
+smoothing and a delayed actor (Fujimoto et al. 2018); ``update=averaging`` moves the critics' heads by
+deck 001's averaging rule on normalized features (``trunk``: frozen, averaging or standard). The losses are
 :class:`~rltorch.objectives.deterministic.DeterministicActorCriticLoss` (TorchRL's DDPG / TD3
 quantities on plain tensor calls, tested equal to ``DDPGLoss``); with a goal-conditioned env and
 ``her.enabled`` the replay buffer is TorchRL's ``HERReplayBuffer``. ``algo.actor_gradient=model``
@@ -71,6 +72,8 @@ class ReplayActorCritic(Algorithm):
             action_l2=check_nonnegative(algo.get("action_l2", 0.0), "algo.action_l2"),
             target_low=None if low is None else float(low),
             target_high=None if high is None else float(high),
+            critic_update=algo["update"],
+            trunk=algo.trunk,
         )
         self.policy_delay = int(algo.policy_delay) if twin else 1
         self.actor_parameters = self.loss.actor_parameters()

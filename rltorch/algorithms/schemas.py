@@ -349,6 +349,12 @@ class ReplayActorCriticConfig(ActorReplayConfig):
     loss: str = setting(
         "td3", choices=choices.REPLAY_LOSSES, state=True
     )  # ddpg | td3 (twin critics, target smoothing, delayed actor)
+    update: str = setting(
+        "standard", choices=choices.UPDATES, state=True
+    )  # the critics' rule: standard (TD regression) | averaging (deck 001's rule on the head, normalized features)
+    trunk: str = setting(
+        "standard", choices=choices.TRUNK_MODES, state=True
+    )  # the critics' trunk under update=averaging: frozen | averaging | standard (TD loss with the head held)
     critic_lr: float = setting(1e-3, POSITIVE)  # critic learning rate (Adam)
     actor_lr: float = setting(1e-3, POSITIVE)  # actor learning rate (Adam)
     actor_squash: str = setting(

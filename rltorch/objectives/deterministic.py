@@ -7,8 +7,18 @@ Critic (TD(0) on replayed transitions, deck 000 slide 49 with a target network):
 
 with one critic and eps = 0 for DDPG (Lillicrap et al. 2016), two critics and eps ~ N(0, s^2)
 for TD3 (Fujimoto et al. 2018); y optionally clipped to [target_low, target_high] (the HER
-baselines clip to [-1 / (1 - gamma), 0] for rewards in [-1, 0]). Actor (deterministic policy
-gradient, Silver et al. 2014):
+baselines clip to [-1 / (1 - gamma), 0] for rewards in [-1, 0]). With ``critic_update="averaging"``
+each critic Q_k(x, u) = sum_i w_i([x, u]) theta_{k,i} on normalized features w takes deck 001's
+averaging objective instead,
+
+    L_critic = sum_k mean 1/2 sum_i w_i (y - theta_{k,i})^2,
+
+with the trunk (w's parameters) ``frozen`` (w held fixed), trained by that same ``averaging``
+objective, or by the ``standard`` TD loss mean (w^T theta_k - y)^2 with theta_k held fixed (the
+trunk modes of approximate Q-learning). Its gradient in theta_{k,i} is -mean w_i (y - theta_{k,i}): each head entry is pulled toward the
+targets of the samples that weight it (a plain-SGD step <= 1 would keep the heads within
+max(max|theta_0|, r_max / (1 - gamma)); the replay form steps them with Adam, which does not). Actor
+(deterministic policy gradient, Silver et al. 2014):
 
     L_actor = -mean Q_1(x, h(x)) + action_l2 mean ((h(x) - mid) / half)^2
 
@@ -32,7 +42,10 @@ from tensordict import TensorDictBase
 from torch import nn
 from torchrl.objectives import LossModule
 
-from rltorch.objectives.functional import held_fixed
+from rltorch.approximators.features import PrototypeFeatures
+from rltorch.choices import TRUNK_MODES, UPDATES
+from rltorch.errors import ConfigError, check_choice
+from rltorch.objectives.functional import averaging_loss, held_fixed
 
 
 class DeterministicActorCriticLoss(LossModule):
@@ -57,8 +70,29 @@ class DeterministicActorCriticLoss(LossModule):
         action_l2: float = 0.0,
         target_low: float | None = None,
         target_high: float | None = None,
+        critic_update: str = "standard",
+        trunk: str = "standard",
     ):
         super().__init__()
+        check_choice(critic_update, "algo.update", UPDATES)
+        self.trunk = check_choice(trunk, "algo.trunk", TRUNK_MODES)
+        if critic_update == "averaging":
+            for critic in critics:
+                features = critic.head.features
+                if not features.normalized:
+                    raise ConfigError(
+                        f"algo.update=averaging needs normalized nonnegative critic features (phi_bar, deck "
+                        f"001); {type(features).__name__} is not: use approximator=averaging_mlp, "
+                        f"prototype_rbf, fuzzy or rbf (normalized)"
+                    )
+                for prototypes in (m for m in features.modules() if isinstance(m, PrototypeFeatures)):
+                    if prototypes.trunk_updates or prototypes.temperature_end != prototypes.temperature_start:
+                        raise ConfigError(
+                            "approximator.trunk_updates and approximator.temperature_end are schedules of "
+                            "algo=approx_q; the replay actor-critic's prototype critic keeps its trunk and "
+                            "temperature: drop them (or use algo.trunk=frozen)"
+                        )
+        self.critic_update = critic_update
         self.actor = actor
         self.critics = nn.ModuleList(critics)
         self.target_actor = copy.deepcopy(actor).requires_grad_(False)
@@ -109,8 +143,30 @@ class DeterministicActorCriticLoss(LossModule):
     def loss_critic(self, data: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         y = self.targets(data)
         z, u = data.get(self.observation_key), data.get("action")
-        predictions = [critic(z, u) for critic in self.critics]
-        loss = sum((q - y).square().mean() for q in predictions)
+        if self.critic_update == "averaging":
+            x = torch.cat([z, u.to(z.dtype)], -1)
+            with torch.set_grad_enabled(torch.is_grad_enabled() and self.trunk != "frozen"):
+                weights = [critic.head.features(x) for critic in self.critics]
+            heads = [critic.head.theta.squeeze(-1) for critic in self.critics]
+            loss = 0.0
+            for w, theta in zip(weights, heads, strict=True):
+                held = w if self.trunk == "averaging" else w.detach()
+                loss = loss + averaging_loss(held, theta.expand(w.shape), y.squeeze(-1)).mean()
+                if self.trunk == "standard":
+                    loss = loss + ((w @ theta.detach()).unsqueeze(-1) - y).square().mean()
+            if self.trunk != "frozen":
+                for critic, w in zip(self.critics, weights, strict=True):
+                    prototypes = next(
+                        (m for m in critic.head.features.modules() if isinstance(m, PrototypeFeatures)), None
+                    )
+                    if prototypes is not None and prototypes.load_balance:
+                        loss = loss + prototypes.balance_loss(w)
+            predictions = [
+                (w.detach() @ theta.detach()).unsqueeze(-1) for w, theta in zip(weights, heads, strict=True)
+            ]
+        else:
+            predictions = [critic(z, u) for critic in self.critics]
+            loss = sum((q - y).square().mean() for q in predictions)
         td_error = (predictions[0].detach() - y).square()
         return loss, {"td_error": td_error, "pred_value": predictions[0].detach(), "target_value": y}
 
