@@ -12,7 +12,8 @@ time (successes only: the time success is first declared minus the 1 s hold, so 
 when that hold began), energy (the commanded pressures summed over the four muscles and the episode,
 bar s), the mean final distance and the mean return. Learners (one run
 per seed): ``experiment=muscle_arm_actor_critic`` (CACLA, MLP critic), ``muscle_arm_averaging_critic``
-(CACLA, averaging-network critic) and ``muscle_arm_actor_critic_replay`` (TD3). References: the PID
+(CACLA, averaging-network critic), ``muscle_arm_actor_critic_replay`` (TD3) and
+``muscle_arm_averaging_replay`` (TD3 with averaging prototype critics). References: the PID
 (``rltorch.control.MuscleArmPID``, default gains, co-contraction 2.5 bar) and a uniformly random
 pressure policy. Writes results/muscle_arm/bench_muscle_arm.md and .json (the presets of ``--only`` and
 seeds other than the default in the name). One thread, one run at a time.
@@ -42,6 +43,7 @@ SETTINGS = {
     "CACLA, MLP critic (muscle_arm_actor_critic)": "muscle_arm_actor_critic",
     "CACLA, averaging critic (muscle_arm_averaging_critic)": "muscle_arm_averaging_critic",
     "TD3 replay (muscle_arm_actor_critic_replay)": "muscle_arm_actor_critic_replay",
+    "TD3, averaging prototype critics (muscle_arm_averaging_replay)": "muscle_arm_averaging_replay",
 }
 
 
