@@ -257,6 +257,7 @@ def test_a_short_td3_run_beats_a_random_policy(tmp_path):
     cfg = compose_config(
         [
             "experiment=muscle_arm_actor_critic_replay",
+            "env.kwargs.hold_reward=0",  # the random policy's reward: the env's default one
             "logger=quiet",
             "train.total_steps=2048",
             "algo.learning_starts=1024",
