@@ -76,8 +76,9 @@ class DeterministicActorCriticLoss(LossModule):
         super().__init__()
         check_choice(critic_update, "algo.update", UPDATES)
         self.trunk = check_choice(trunk, "algo.trunk", TRUNK_MODES)
+        self._balanced = []  # (critic index, PrototypeFeatures) whose load balance joins the critic loss
         if critic_update == "averaging":
-            for critic in critics:
+            for index, critic in enumerate(critics):
                 features = critic.head.features
                 if not features.normalized:
                     raise ConfigError(
@@ -90,8 +91,10 @@ class DeterministicActorCriticLoss(LossModule):
                         raise ConfigError(
                             "approximator.trunk_updates and approximator.temperature_end are schedules of "
                             "algo=approx_q; the replay actor-critic's prototype critic keeps its trunk and "
-                            "temperature: drop them (or use algo.trunk=frozen)"
+                            "temperature: drop them"
                         )
+                    if prototypes.load_balance and self.trunk != "frozen":
+                        self._balanced.append((index, prototypes))
         self.critic_update = critic_update
         self.actor = actor
         self.critics = nn.ModuleList(critics)
@@ -154,13 +157,8 @@ class DeterministicActorCriticLoss(LossModule):
                 loss = loss + averaging_loss(held, theta.expand(w.shape), y.squeeze(-1)).mean()
                 if self.trunk == "standard":
                     loss = loss + ((w @ theta.detach()).unsqueeze(-1) - y).square().mean()
-            if self.trunk != "frozen":
-                for critic, w in zip(self.critics, weights, strict=True):
-                    prototypes = next(
-                        (m for m in critic.head.features.modules() if isinstance(m, PrototypeFeatures)), None
-                    )
-                    if prototypes is not None and prototypes.load_balance:
-                        loss = loss + prototypes.balance_loss(w)
+            for index, prototypes in self._balanced:
+                loss = loss + prototypes.balance_loss(weights[index])
             predictions = [
                 (w.detach() @ theta.detach()).unsqueeze(-1) for w, theta in zip(weights, heads, strict=True)
             ]
