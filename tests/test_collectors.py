@@ -190,3 +190,45 @@ def test_a_process_ends_after_shutdown_collector(tmp_path):
         timeout=120,
     )
     assert done.returncode == 0 and "exiting" in done.stdout, done.stderr[-2000:]
+
+
+UNGUARDED_SCRIPT = """
+from rltorch.training import compose_config, train
+
+cfg = compose_config(["logger=quiet", "experiment=smoke", "algo=actor_critic_replay", "collector.backend=async"])
+train(cfg, {run_dir!r})
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.subprocess
+def test_an_async_run_from_a_script_without_a_main_guard_ends_with_one_clear_error(tmp_path):
+    """The worker process imports the calling script again (spawn), so an unguarded ``train`` call
+    ran a second training there: the worker died on the run directory's lock and the process hung
+    at exit (measured: still running after 45 s). Now the worker exits with one line and the
+    learner raises a :class:`ConfigError` that names the guard, and the process ends."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = tmp_path / "unguarded.py"
+    script.write_text(UNGUARDED_SCRIPT.format(run_dir=str(tmp_path / "run")))
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run(
+        [sys.executable, str(script)],
+        cwd=root,
+        env={**os.environ, "PYTHONPATH": str(root)},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 1, done.stderr[-2000:]
+    errors = [line for line in done.stderr.splitlines() if "main__" in line]
+    assert errors[-1].startswith(
+        "rltorch.errors.ConfigError: collector.backend=async: the worker process ended"
+    )
+    assert errors[0].startswith(
+        "collector.backend=async: the worker process re-ran the script"
+    )  # the worker's line
+    assert done.stderr.count("Traceback") == 1  # the script's own uncaught ConfigError; none from the worker

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import logging
+import multiprocessing
+import sys
 from pathlib import Path
 
 import torch
@@ -16,7 +18,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from rltorch.errors import ConfigError
 from rltorch.training import checkpoint as ckpt
-from rltorch.training.collectors import check_ray_address
+from rltorch.training.collectors import SPAWNED_WORKER_MESSAGE, check_ray_address
 from rltorch.training.config import validate_values
 from rltorch.training.judge import judge_policy
 from rltorch.training.logging import RunLogger, config_markdown, flatten_config
@@ -151,7 +153,11 @@ def train(cfg, run_dir: str | Path, *, resume: bool = False) -> dict:
     A fresh run refuses a directory that already holds one. Divergence (a non-finite loss or
     parameter) ends the run cleanly with ``diverged: true``. SIGTERM, SIGUSR1 or SIGUSR2 stop it at
     the next batch boundary with a checkpoint: :class:`~rltorch.training.signals.Preempted`.
+    Called while a collector worker process starts (a script without a main guard, re-run by
+    the worker), it ends that worker with one line instead of starting a second run there.
     """
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        sys.exit(SPAWNED_WORKER_MESSAGE)
     with StopSignals() as stop:
         return _train(_as_config(cfg), run_dir, resume, stop)
 

@@ -37,6 +37,10 @@ from rltorch.envs.build import build_env
 from rltorch.errors import ConfigError
 
 LIVENESS_S = 1.0  # a wait on a collector worker checks this often that the worker is alive
+SPAWNED_WORKER_MESSAGE = (
+    "collector.backend=async: the worker process re-ran the script that calls rltorch.training.train "
+    '(Python starts it by importing the script again); call train under `if __name__ == "__main__":`'
+)
 
 
 class WorkerFailed(Exception):
@@ -86,14 +90,25 @@ def build_collector(cfg, parts, *, random_frames: int, worker_log: Path | None =
             functools.partial(build_env, cfg.env, seed=parts.env_seed, **env_kwargs),
             log=None if worker_log is None else str(worker_log),
         )
-        return AsyncCollector(
-            make_env,
-            algorithm.acting_policy,
-            update_at_each_batch=True,
-            num_threads=int(cfg.train.num_threads),
-            weight_sync_schemes={"policy": WatchedWeightSync()},
-            **common,
-        )
+        weight_sync = WatchedWeightSync()
+        try:
+            return AsyncCollector(
+                make_env,
+                algorithm.acting_policy,
+                update_at_each_batch=True,
+                num_threads=int(cfg.train.num_threads),
+                weight_sync_schemes={"policy": weight_sync},
+                **common,
+            )
+        except RuntimeError as error:
+            if "failed to initialize" not in str(error):
+                raise
+            weight_sync.shutdown()  # while the interpreter lives: at exit its queue's thread would hang
+            raise ConfigError(
+                f"collector.backend=async: the worker process ended while starting ({worker_log} holds its "
+                "error, if it got that far); a script that calls rltorch.training.train must call it under "
+                '`if __name__ == "__main__":`, since the worker imports the script again'
+            ) from None
     return _ray_collector(cfg, parts, env_kwargs, common)
 
 
