@@ -19,8 +19,9 @@ prototype network),
 ``sb3_sac`` = SB3 SAC + HerReplayBuffer with rl-zoo's FetchReach settings (future, 4 goals, batch
 256, gamma 0.95, lr 1e-3, learning_starts 1000, [64, 64], one critic, VecNormalize observations;
 rl-zoo's TimeFeatureWrapper from sb3-contrib is left out, as in the earlier tables). SB3 needs the ``bench``
-extra. ``--push`` trains ``experiment=fetch_push`` for ``--minutes`` (60) per seed and prints its success
-curve and the final policy's success on 100 unseen goals; ``--judge RUN_DIR ... [--goals N] [--best]``
+extra. ``--push [--override KEY=VALUE ...]`` trains ``experiment=fetch_push`` for ``--minutes`` (60) per
+seed and prints its success curve, the env steps and minutes at eval success 0.5 / 0.8 / 0.9 and the
+final policy's success on ``--goals`` (100) unseen goals; ``--judge RUN_DIR ... [--goals N] [--best]``
 judges trained Fetch runs on N unseen goals (reset seeds 50,000 on); ``--push-peers [rltorch sb3_sac
 sb3_tqc] --minutes M --goals N`` trains FetchPush-v4 for M training minutes per run with each peer
 (rl-zoo's FetchPush settings for SB3 SAC and sb3-contrib TQC, both with HER) and prints success
@@ -119,9 +120,20 @@ def rltorch_actor(parts):
     return act
 
 
-def push(seed: int, minutes: float, out: Path, task: str = "fetch_push") -> None:
-    """``experiment=fetch_push`` on ``task`` for a wall-time budget: the success curve and the final
-    policy on 100 unseen goals."""
+PUSH_MARKS = (0.5, 0.8, 0.9)
+
+
+def first_reach(history: list[dict], mark: float) -> dict | None:
+    """The first evaluation of ``history`` with success >= ``mark``, or None."""
+    return next((entry for entry in history if entry["success_rate"] >= mark), None)
+
+
+def push(
+    seed: int, minutes: float, out: Path, task: str = "fetch_push", goals: int = 100, overrides=()
+) -> dict:
+    """``experiment=fetch_push`` (plus ``overrides``) on ``task`` for a wall-time budget, stopped at
+    eval success >= 0.95: the success curve, the env steps and training minutes at which the
+    20-goal evaluation first reached 0.5 / 0.8 / 0.9, and the stopped policy on ``goals`` unseen goals."""
     import torch
 
     from rltorch.envs.fetch import fetch_env_id
@@ -136,17 +148,19 @@ def push(seed: int, minutes: float, out: Path, task: str = "fetch_push") -> None
             f"train.time_limit_s={minutes * 60}",
             f"train.stop_success_rate={THRESHOLD}",
             "logger.progress=false",
+            *overrides,
         ]
     )
     summary = train(cfg, out)
     _, parts = load_run(out)
     env_id = fetch_env_id(task)
-    judged = judge(rltorch_actor(parts), env_id, range(50_000, 50_100))
+    judged = judge(rltorch_actor(parts), env_id, range(50_000, 50_000 + goals))
     print(f"\n{env_id} seed {seed}, collector.backend={cfg.collector.backend}, run directory {out}")
     print(
         "| env steps | minutes (training) | eval success (20 fixed goals) | eval return |\n|---:|---:|---:|---:|"
     )
-    for entry in summary["eval_history"]:
+    history = summary["eval_history"]
+    for entry in history:
         print(
             f"| {entry['env_steps']:,} | {entry['train_wall_time_s'] / 60:.1f} | {entry['success_rate']:.2f} | "
             f"{entry['return_mean']:.1f} |"
@@ -154,9 +168,37 @@ def push(seed: int, minutes: float, out: Path, task: str = "fetch_push") -> None
     print(
         f"final: {summary['env_steps']:,} env steps, {summary['updates']:,} updates, "
         f"{summary['train_wall_time_s'] / 60:.1f} min training + {summary['eval_wall_time_s'] / 60:.1f} min evaluation; "
-        f"judged on 100 unseen goals: success {judged:.2f} (goal >= 0.9)",
+        f"judged on {goals} unseen goals: success {judged:.3f} (goal >= 0.9)",
         flush=True,
     )
+    return {
+        "seed": seed,
+        "marks": {mark: first_reach(history, mark) for mark in PUSH_MARKS},
+        "env_steps": summary["env_steps"],
+        "train_min": summary["train_wall_time_s"] / 60,
+        "judged": judged,
+    }
+
+
+def push_table(rows: list[dict], goals: int) -> None:
+    """One line per seed: eval success's first 0.5 / 0.8 / 0.9 (env steps, training minutes), where it
+    stopped and the stopped policy on ``goals`` unseen goals."""
+
+    def mark(entry):
+        if entry is None:
+            return "never"
+        return f"{entry['env_steps']:,} ({entry['train_wall_time_s'] / 60:.1f})"
+
+    marks = " | ".join(f"eval {m} (env steps, min)" for m in PUSH_MARKS)
+    print(f"\n| seed | {marks} | stopped at (env steps, training min) | judged, {goals} unseen goals |")
+    print("|---:|" + "---|" * len(PUSH_MARKS) + "---|---:|")
+    for row in rows:
+        cells = " | ".join(mark(row["marks"][m]) for m in PUSH_MARKS)
+        print(
+            f"| {row['seed']} | {cells} | {row['env_steps']:,} ({row['train_min']:.1f}) | {row['judged']:.3f} |"
+        )
+    passed = sum(row["judged"] >= 0.9 for row in rows)
+    print(f"judged >= 0.9 on {goals} unseen goals in {passed} of {len(rows)} seeds", flush=True)
 
 
 def judge_runs(run_dirs: list[Path], goals: int, best: bool) -> None:
@@ -670,7 +712,10 @@ def main() -> None:
         nargs="+",
         help="judge these Fetch run directories on --goals unseen goals instead",
     )
-    parser.add_argument("--goals", type=int, default=100, help="--judge: number of unseen goals")
+    parser.add_argument("--goals", type=int, default=100, help="--judge, --push: number of unseen goals")
+    parser.add_argument(
+        "--override", nargs="*", default=[], help="--push: config overrides after experiment=fetch_push's own"
+    )
     parser.add_argument("--best", action="store_true", help="--judge: the kept policy (best.pt)")
     parser.add_argument(
         "--push-peers",
@@ -711,8 +756,18 @@ def main() -> None:
         judge_runs(args.judge, args.goals, args.best)
         return
     if args.push:
-        for seed in args.seeds:
-            push(seed, args.minutes, args.out / f"{args.task}_seed{seed}_{int(time.time())}", args.task)
+        rows = [
+            push(
+                seed,
+                args.minutes,
+                args.out / f"{args.task}_seed{seed}_{int(time.time())}",
+                args.task,
+                args.goals,
+                args.override,
+            )
+            for seed in args.seeds
+        ]
+        push_table(rows, args.goals)
         return
     print(
         f"eval every {EVAL_EVERY} env steps x {EVAL_EPISODES} deterministic episodes, stop at success >= {THRESHOLD}; "

@@ -483,6 +483,35 @@ def test_td3_target_is_the_smoothed_minimum_of_the_twin_targets():
     assert not torch.allclose(noisy.targets(data), noisy.targets(data))  # smoothing noise on u'
 
 
+@pytest.mark.parametrize(
+    ("loss", "delay", "expected"), [("ddpg", None, 1), ("td3", None, 2), ("ddpg", 3, 3), ("td3", 1, 1)]
+)
+def test_the_actor_and_targets_move_every_policy_delay_critic_updates(loss, delay, expected):
+    """``algo.policy_delay`` (TD3's delayed actor; null: 2 under td3, 1 under ddpg, as each paper has
+    it): every critic update steps the critic, every ``policy_delay``-th one the actor and the targets."""
+    overrides = [*QUIET, "algo=actor_critic_replay", f"algo.loss={loss}", "algo.policy_noise=0"]
+    cfg = compose_config(overrides if delay is None else [*overrides, f"algo.policy_delay={delay}"])
+    env = build_env(cfg.env, num_envs=1, seed=0, discrete=False)
+    algorithm = build_algorithm(cfg, env_info(cfg.env, env))
+    data = _random_transitions()
+    moved = []
+    for _ in range(2 * expected):
+        actor = [p.clone() for p in algorithm.loss.actor_parameters()]
+        target = [p.clone() for p in algorithm.loss.target_actor.parameters()]
+        critic = [p.clone() for p in algorithm.loss.critic_parameters()]
+        stats = algorithm.update(data)
+        changed = lambda old, new: any(not torch.equal(a, b) for a, b in zip(old, new))  # noqa: E731
+        assert changed(critic, algorithm.loss.critic_parameters())
+        moved.append(
+            (
+                changed(actor, algorithm.loss.actor_parameters()),
+                changed(target, algorithm.loss.target_actor.parameters()),
+                "loss_actor" in stats,
+            )
+        )
+    assert moved == [(True,) * 3 if (i + 1) % expected == 0 else (False,) * 3 for i in range(2 * expected)]
+
+
 def test_target_clip_and_action_penalty():
     cfg, info = _ddpg_parts()
     clipped = compose_config(

@@ -75,7 +75,8 @@ class ReplayActorCritic(Algorithm):
             critic_update=algo["update"],
             trunk=algo.trunk,
         )
-        self.policy_delay = int(algo.policy_delay) if twin else 1
+        delay = algo.get("policy_delay")
+        self.policy_delay = (2 if twin else 1) if delay is None else int(delay)
         self.actor_parameters = self.loss.actor_parameters()
         self.critic_parameters = self.loss.critic_parameters()
         self.actor_optimizer = make_optimizer(

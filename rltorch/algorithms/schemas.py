@@ -363,9 +363,9 @@ class ReplayActorCriticConfig(ActorReplayConfig):
     actor_odd: bool = setting(False, state=True)  # h(-x) = -h(x) by construction (see algo=actor_critic)
     buffer_size: int = 200_000
     updates_per_step: float = 1.0
-    policy_delay: int = setting(
-        2, AT_LEAST_1
-    )  # td3: actor and target updates every policy_delay critic updates
+    policy_delay: int | None = setting(
+        None, AT_LEAST_1
+    )  # actor and target updates every policy_delay critic updates; null: 2 under td3, 1 under ddpg
     policy_noise: float = setting(
         0.2, AT_LEAST_0
     )  # td3: target smoothing noise std (fraction of the action half-range)
