@@ -157,7 +157,8 @@ def push(
     judged = judge(rltorch_actor(parts), env_id, range(50_000, 50_000 + goals))
     print(f"\n{env_id} seed {seed}, collector.backend={cfg.collector.backend}, run directory {out}")
     print(
-        "| env steps | minutes (training) | eval success (20 fixed goals) | eval return |\n|---:|---:|---:|---:|"
+        f"| env steps | minutes (training) | eval success ({cfg.eval.episodes} fixed goals) | eval return |\n"
+        "|---:|---:|---:|---:|"
     )
     history = summary["eval_history"]
     for entry in history:
@@ -182,7 +183,8 @@ def push(
 
 def push_table(rows: list[dict], goals: int) -> None:
     """One line per seed: eval success's first 0.5 / 0.8 / 0.9 (env steps, training minutes), where it
-    stopped and the stopped policy on ``goals`` unseen goals."""
+    stopped and the stopped policy on ``goals`` unseen goals. ``--minutes`` bounds the run's wall
+    time, evaluations included."""
 
     def mark(entry):
         if entry is None:
