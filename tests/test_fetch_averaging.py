@@ -114,3 +114,111 @@ def test_preset_trains_on_fetch_reach_within_the_bound(tmp_path):
     _, parts = load_run(tmp_path / "run")
     assert 0.1 < head_max(parts.algorithm) <= FETCH_R_MAX / (1 - float(cfg.algo.gamma))
     parts.env.close()
+
+
+AC_PRESET = ["logger=quiet", "experiment=fetch_reach_ddpg_averaging"]
+
+
+@pytest.fixture(scope="module")
+def fetch_ac_batches():
+    """HER minibatches from 400 env steps of the replay actor-critic preset's own Gaussian acting."""
+    torch.manual_seed(0)
+    cfg = compose_config([*AC_PRESET, *SMALL, "algo.batch_size=64"])
+    env = build_env(cfg.env, seed=4, discrete=False)
+    info = env_info(cfg.env, env)
+    algorithm = build_algorithm(cfg, info)
+    collector = Collector(
+        env, algorithm.acting_policy, frames_per_batch=algorithm.frames_per_batch, total_frames=400
+    )
+    for batch in collector:
+        algorithm.replay_buffer.extend(algorithm.transitions(batch))
+    collector.shutdown()
+    env.close()
+    batches = [algorithm.replay_buffer.sample() for _ in range(40)]
+    yield info, algorithm.replay_buffer.storage[:], batches
+
+
+def critic_heads(algorithm) -> list[torch.Tensor]:
+    return [critic.head.theta for critic in algorithm.loss.critics]
+
+
+@pytest.mark.slow
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    scale=st.floats(0.0, 200.0),
+    gamma=st.floats(0.0, 0.99),
+    head_lr=st.floats(0.01, 1.0),
+    trunk=st.sampled_from(["frozen", "averaging", "standard"]),
+    loss=st.sampled_from(["ddpg", "td3"]),
+    reduction=st.sampled_from(["mean", "sum", "per_parameter"]),
+    tau=st.floats(0.001, 1.0),
+    seed=st.integers(0, 10_000),
+)
+def test_the_actor_critic_s_averaging_critics_stay_within_their_bound_on_fetch_inputs(
+    fetch_ac_batches, scale, gamma, head_lr, trunk, loss, reduction, tau, seed
+):
+    """Every critic and actor step of DDPG / TD3 keeps max|theta_k| of each critic head within
+    max(max|theta_0|, r_max / (1 - gamma)): y is a convex combination of target heads plus r, and each
+    SGD step (``sum`` only when the batch mass of every entry is <= 1 / head_lr) a convex combination."""
+    info, stored, batches = fetch_ac_batches
+    torch.manual_seed(seed)
+    if reduction == "sum":
+        head_lr = head_lr / len(batches[0])
+    cfg = compose_config(
+        [
+            *AC_PRESET,
+            *SMALL,
+            f"algo.loss={loss}",
+            f"algo.gamma={gamma}",
+            f"algo.head_lr={head_lr}",
+            f"algo.trunk={trunk}",
+            f"algo.reduction={reduction}",
+            f"algo.tau={tau}",
+            "algo.policy_delay=1",
+            "approximator.init=uniform",
+            f"approximator.init_low={-scale}",
+            f"approximator.init_high={scale}",
+        ]
+    )
+    algorithm = build_algorithm(cfg, info)
+    algorithm.network_input.update_stats(stored)
+    start = [head.detach().clone() for head in critic_heads(algorithm)]
+    bound = max(max(float(h.abs().max()) for h in start), FETCH_R_MAX / (1 - gamma)) + 1e-4
+    for batch in batches:
+        algorithm.update(algorithm.prepare(batch.clone()))
+        assert max(float(h.detach().abs().max()) for h in critic_heads(algorithm)) <= bound
+    assert any(not torch.equal(h.detach(), h0) for h, h0 in zip(critic_heads(algorithm), start, strict=True))
+
+
+def test_adam_on_the_averaging_heads_leaves_the_bound():
+    """The bound is the optimizer's as much as the rule's: the same averaging loss stepped by Adam at
+    a large rate leaves max(max|theta_0|, r_max / (1 - gamma)) on a one-entry toy, plain SGD does not."""
+    from rltorch.algorithms.optim import make_optimizer
+    from rltorch.objectives.functional import averaging_loss
+
+    weights = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+    targets = torch.tensor([-1.0, 0.0])
+    for name, inside in (("sgd", True), ("adam", False)):
+        theta = torch.nn.Parameter(torch.tensor([-0.9, -0.05]))
+        optimizer = make_optimizer(name, [theta], 1.0)
+        largest = 0.0
+        for _ in range(5):
+            optimizer.zero_grad()
+            averaging_loss(weights, theta.expand(2, 2), targets).mean().backward()
+            optimizer.step()
+            largest = max(largest, float(theta.detach().abs().max()))
+        assert (largest <= 1.0) is inside, (name, largest)
+
+
+def test_reduction_other_than_mean_needs_the_averaging_update():
+    from rltorch.errors import ConfigError
+
+    cfg = compose_config(["logger=quiet", "experiment=fetch_reach", "algo.reduction=per_parameter"])
+    env = build_env(cfg.env, seed=0, discrete=False)
+    try:
+        with pytest.raises(
+            ConfigError, match="algo.reduction=per_parameter applies to algo.update=averaging"
+        ):
+            build_algorithm(cfg, env_info(cfg.env, env))
+    finally:
+        env.close()

@@ -7,7 +7,8 @@ the deterministic counterpart of slide 51's move toward actions that did better 
 Exploration is the same Gaussian u = clip(h(x) + N(0, sigma^2)) as the online form (plus uniform
 random actions with ``exploration.random_prob``). ``loss=td3`` adds twin critics, target
 smoothing and a delayed actor (Fujimoto et al. 2018); ``update=averaging`` moves the critics' heads by
-deck 001's averaging rule on normalized features (``trunk``: frozen, averaging or standard). The losses are
+deck 001's averaging rule on normalized features (``trunk``: frozen, averaging or standard; with
+``head_optimizer=sgd``, ``head_lr`` <= 1 the heads keep the averaging bound). The losses are
 :class:`~rltorch.objectives.deterministic.DeterministicActorCriticLoss` (TorchRL's DDPG / TD3
 quantities on plain tensor calls, tested equal to ``DDPGLoss``); with a goal-conditioned env and
 ``her.enabled`` the replay buffer is TorchRL's ``HERReplayBuffer``. ``algo.actor_gradient=model``
@@ -23,7 +24,7 @@ from tensordict import TensorDictBase
 from rltorch.algorithms.actor_critic import build_gaussian_exploration
 from rltorch.algorithms.base import Algorithm
 from rltorch.algorithms.networks import build_actor, build_state_action_value
-from rltorch.algorithms.optim import make_optimizer, optimizer_step
+from rltorch.algorithms.optim import head_trunk_optimizer, make_optimizer, optimizer_step
 from rltorch.algorithms.replay import build_replay_buffer
 from rltorch.choices import REPLAY_LOSSES
 from rltorch.errors import ConfigError, check_choice, check_nonnegative, check_positive
@@ -74,6 +75,7 @@ class ReplayActorCritic(Algorithm):
             target_high=None if high is None else float(high),
             critic_update=algo["update"],
             trunk=algo.trunk,
+            reduction=algo.reduction,
         )
         delay = algo.get("policy_delay")
         self.policy_delay = (2 if twin else 1) if delay is None else int(delay)
@@ -85,10 +87,12 @@ class ReplayActorCritic(Algorithm):
             check_positive(algo.actor_lr, "algo.actor_lr"),
             kernels=self.optimizer_kernels,
         )
-        self.critic_optimizer = make_optimizer(
+        self.critic_optimizer = head_trunk_optimizer(
+            self.loss.critics.named_parameters(),
             "adam",
-            self.critic_parameters,
             check_positive(algo.critic_lr, "algo.critic_lr"),
+            algo.head_optimizer,
+            algo.head_lr,
             kernels=self.optimizer_kernels,
         )
         self.replay_buffer = build_replay_buffer(

@@ -18,7 +18,7 @@ from torchrl.objectives import HardUpdate
 
 from rltorch.algorithms.base import Algorithm
 from rltorch.algorithms.networks import build_q_network
-from rltorch.algorithms.optim import HeadTrunkOptimizer, make_optimizer, optimizer_step
+from rltorch.algorithms.optim import head_trunk_optimizer, optimizer_step
 from rltorch.algorithms.replay import build_replay_buffer
 from rltorch.choices import (
     LOSS_FUNCTIONS,
@@ -74,19 +74,13 @@ def build_optimizer(cfg_algo, loss: ApproxQLoss, kernels: str = "foreach"):
     """One ``algo.optimizer`` at ``algo.lr``; with ``algo.head_optimizer`` / ``algo.head_lr`` set, the
     head theta gets its own optimizer and learning rate (:class:`HeadTrunkOptimizer`)."""
     check_choice(cfg_algo.optimizer, "algo.optimizer", OPTIMIZERS)
-    lr = check_positive(cfg_algo.lr, "algo.lr")
-    head_name, head_lr = cfg_algo.get("head_optimizer"), cfg_algo.get("head_lr")
-    if head_name is None and head_lr is None:
-        return make_optimizer(cfg_algo.optimizer, loss.parameters(), lr, kernels=kernels)
-    head_name = cfg_algo.optimizer if head_name is None else head_name
-    check_choice(head_name, "algo.head_optimizer", OPTIMIZERS)
-    head_lr = lr if head_lr is None else check_positive(head_lr, "algo.head_lr")
-    head, trunk = [], []
-    for name, parameter in loss.named_parameters():
-        (trunk if "features" in name.split(".") else head).append(parameter)
-    return HeadTrunkOptimizer(
-        make_optimizer(head_name, head, head_lr, "algo.head_optimizer", kernels),
-        make_optimizer(cfg_algo.optimizer, trunk, lr, kernels=kernels) if trunk else None,
+    return head_trunk_optimizer(
+        loss.named_parameters(),
+        cfg_algo.optimizer,
+        check_positive(cfg_algo.lr, "algo.lr"),
+        cfg_algo.get("head_optimizer"),
+        cfg_algo.get("head_lr"),
+        kernels=kernels,
     )
 
 

@@ -98,6 +98,34 @@ class HeadTrunkOptimizer:
             optimizer.load_state_dict(optimizer_state)
 
 
+def head_trunk_optimizer(
+    named_parameters,
+    name: str,
+    lr: float,
+    head_name: str | None,
+    head_lr: float | None,
+    *,
+    kernels: str = "foreach",
+    key: str = "algo",
+):
+    """``name`` at ``lr`` for all parameters, or, with ``{key}.head_optimizer`` / ``{key}.head_lr`` set,
+    a :class:`HeadTrunkOptimizer`: the head theta (every parameter outside a ``features`` module) at
+    ``head_name`` / ``head_lr`` (null: ``name`` / ``lr``), the trunk (``features``) at ``name`` / ``lr``."""
+    named_parameters = list(named_parameters)
+    if head_name is None and head_lr is None:
+        return make_optimizer(name, (p for _, p in named_parameters), lr, kernels=kernels)
+    head_name = name if head_name is None else head_name
+    check_choice(head_name, f"{key}.head_optimizer", OPTIMIZERS)
+    head_lr = lr if head_lr is None else check_positive(head_lr, f"{key}.head_lr")
+    head, trunk = [], []
+    for parameter_name, parameter in named_parameters:
+        (trunk if "features" in parameter_name.split(".") else head).append(parameter)
+    return HeadTrunkOptimizer(
+        make_optimizer(head_name, head, head_lr, f"{key}.head_optimizer", kernels),
+        make_optimizer(name, trunk, lr, kernels=kernels) if trunk else None,
+    )
+
+
 def optimizer_step(optimizer, loss: torch.Tensor, parameters: list[torch.Tensor], grad_clip) -> torch.Tensor:
     """zero_grad, backward, clip the global gradient norm (``grad_clip``; None: no clipping), step."""
     optimizer.zero_grad(set_to_none=True)

@@ -355,7 +355,16 @@ class ReplayActorCriticConfig(ActorReplayConfig):
     trunk: str = setting(
         "standard", choices=choices.TRUNK_MODES, state=True
     )  # the critics' trunk under update=averaging: frozen | averaging | standard (TD loss with the head held)
+    reduction: str = setting(
+        "mean", choices=choices.REDUCTIONS, state=True
+    )  # the averaging loss over the batch: mean | sum | per_parameter (each head entry steps toward the w-weighted mean of its batch targets)
     critic_lr: float = setting(1e-3, POSITIVE)  # critic learning rate (Adam)
+    head_optimizer: str | None = setting(
+        None, choices=choices.OPTIMIZERS, state=True
+    )  # optimizer of the critics' heads theta: adam | sgd (sgd with head_lr <= 1 keeps update=averaging's bound); null = adam
+    head_lr: float | None = setting(
+        None, POSITIVE
+    )  # learning rate of the critics' heads; null = critic_lr (the trunk keeps critic_lr)
     actor_lr: float = setting(1e-3, POSITIVE)  # actor learning rate (Adam)
     actor_squash: str = setting(
         "tanh", choices=choices.SQUASHES, state=True

@@ -16,8 +16,12 @@ averaging objective instead,
 with the trunk (w's parameters) ``frozen`` (w held fixed), trained by that same ``averaging``
 objective, or by the ``standard`` TD loss mean (w^T theta_k - y)^2 with theta_k held fixed (the
 trunk modes of approximate Q-learning). Its gradient in theta_{k,i} is -mean w_i (y - theta_{k,i}): each head entry is pulled toward the
-targets of the samples that weight it (a plain-SGD step <= 1 would keep the heads within
-max(max|theta_0|, r_max / (1 - gamma)); the replay form steps them with Adam, which does not). Actor
+targets of the samples that weight it. ``reduction="per_parameter"`` divides w_i by its batch mass
+m_i = sum_b w_i(x_b) and sums over the batch, so a step alpha moves theta_{k,i} a fraction alpha of the
+way to the w-weighted mean of its targets (``sum`` sums, ``mean`` averages over the batch). With plain
+SGD on the heads (``algo.head_optimizer=sgd``) and alpha <= 1 every step is a convex combination, and
+the heads stay within max(max|theta_0|, r_max / (1 - gamma)); Adam's per-coordinate scaling does not
+keep that bound. Actor
 (deterministic policy gradient, Silver et al. 2014):
 
     L_actor = -mean Q_1(x, h(x)) + action_l2 mean ((h(x) - mid) / half)^2
@@ -43,7 +47,7 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from rltorch.approximators.features import PrototypeFeatures
-from rltorch.choices import TRUNK_MODES, UPDATES
+from rltorch.choices import REDUCTIONS, TRUNK_MODES, UPDATES
 from rltorch.errors import ConfigError, check_choice
 from rltorch.objectives.functional import averaging_loss, held_fixed
 
@@ -72,10 +76,17 @@ class DeterministicActorCriticLoss(LossModule):
         target_high: float | None = None,
         critic_update: str = "standard",
         trunk: str = "standard",
+        reduction: str = "mean",
     ):
         super().__init__()
         check_choice(critic_update, "algo.update", UPDATES)
         self.trunk = check_choice(trunk, "algo.trunk", TRUNK_MODES)
+        self.reduction = check_choice(reduction, "algo.reduction", REDUCTIONS)
+        if reduction != "mean" and critic_update != "averaging":
+            raise ConfigError(
+                f"algo.reduction={reduction} applies to algo.update=averaging only (the standard critic "
+                f"loss is the batch mean): drop it or set algo.update=averaging"
+            )
         self._balanced = []  # (critic index, PrototypeFeatures) whose load balance joins the critic loss
         if critic_update == "averaging":
             for index, critic in enumerate(critics):
@@ -154,9 +165,13 @@ class DeterministicActorCriticLoss(LossModule):
             loss = 0.0
             for w, theta in zip(weights, heads, strict=True):
                 held = w if self.trunk == "averaging" else w.detach()
-                loss = loss + averaging_loss(held, theta.expand(w.shape), y.squeeze(-1)).mean()
+                if self.reduction == "per_parameter":
+                    held = held / w.detach().sum(0).clamp_min(torch.finfo(w.dtype).tiny)
+                per_sample = averaging_loss(held, theta.expand(w.shape), y.squeeze(-1))
+                loss = loss + (per_sample.mean() if self.reduction == "mean" else per_sample.sum())
                 if self.trunk == "standard":
-                    loss = loss + ((w @ theta.detach()).unsqueeze(-1) - y).square().mean()
+                    trunk_error = ((w @ theta.detach()).unsqueeze(-1) - y).square()
+                    loss = loss + (trunk_error.sum() if self.reduction == "sum" else trunk_error.mean())
             for index, prototypes in self._balanced:
                 loss = loss + prototypes.balance_loss(weights[index])
             predictions = [
