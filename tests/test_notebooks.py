@@ -55,6 +55,7 @@ TEST_BUDGETS = {
         "SPACE_EVAL_EVERY": 1200,
         "EVAL_EPISODES": 4,
         "ARM_STEPS": 4096,
+        "REPLAY_ARM_STEPS": 2560,
     },
 }
 
