@@ -15,12 +15,13 @@ HER baselines' schedule, 2 x 64 networks), ``ddpg_her_large`` the same with the 
 ``sac_her`` = ``experiment=fetch_reach_sac`` (rltorch's soft actor-critic + HER, the same schedule and
 networks), ``q_her`` = ``experiment=fetch_reach_q`` (approximate Q-learning, 81 discrete actions, HER),
 ``q_her_averaging`` = ``experiment=fetch_reach_averaging`` (the same with deck 001's averaging rule on the
-prototype network),
+prototype network), ``ddpg_her_averaging`` = ``experiment=fetch_reach_ddpg_averaging`` (``ddpg_her`` with
+that averaging network as the critic),
 ``sb3_sac`` = SB3 SAC + HerReplayBuffer with rl-zoo's FetchReach settings (future, 4 goals, batch
 256, gamma 0.95, lr 1e-3, learning_starts 1000, [64, 64], one critic, VecNormalize observations;
 rl-zoo's TimeFeatureWrapper from sb3-contrib is left out, as in the earlier tables). SB3 needs the ``bench``
-extra. ``--push [--override KEY=VALUE ...]`` trains ``experiment=fetch_push`` for ``--minutes`` (60) per
-seed and prints its success curve, the env steps and minutes at eval success 0.5 / 0.8 / 0.9 and the
+extra. ``--push [--override KEY=VALUE ...] [--clock wall|training]`` trains ``experiment=fetch_push`` for
+``--minutes`` (60) of wall time (or of training alone) per seed and prints its success curve, the env steps and minutes at eval success 0.5 / 0.8 / 0.9 and the
 final policy's success on ``--goals`` (100) unseen goals; ``--judge RUN_DIR ... [--goals N] [--best]``
 judges trained Fetch runs on N unseen goals (reset seeds 50,000 on); ``--push-peers [rltorch sb3_sac
 sb3_tqc] --minutes M --goals N`` trains FetchPush-v4 for M training minutes per run with each peer
@@ -58,6 +59,7 @@ PRESETS = {
     "ddpg_her_large": ["experiment=fetch_reach", *LARGE],
     "q_her": ["experiment=fetch_reach_q"],
     "q_her_averaging": ["experiment=fetch_reach_averaging"],
+    "ddpg_her_averaging": ["experiment=fetch_reach_ddpg_averaging"],
     "sac_her": ["experiment=fetch_reach_sac"],
 }
 CAPS = {
@@ -65,6 +67,7 @@ CAPS = {
     "ddpg_her_large": 5_000,
     "q_her": 10_000,
     "q_her_averaging": 10_000,
+    "ddpg_her_averaging": 5_000,
     "sac_her": 5_000,
     "sb3_sac": 5_000,
 }
@@ -73,6 +76,7 @@ NAMES = {
     "ddpg_her_large": "rltorch DDPG + HER, 3 x 256 (experiment=fetch_reach, the baselines' size)",
     "q_her": "rltorch approximate Q + HER, 81 actions (experiment=fetch_reach_q)",
     "q_her_averaging": "rltorch averaging Q + HER, prototype network (experiment=fetch_reach_averaging)",
+    "ddpg_her_averaging": "rltorch DDPG + HER, averaging prototype critic (experiment=fetch_reach_ddpg_averaging)",
     "sac_her": "rltorch SAC + HER, 2 x 64 (experiment=fetch_reach_sac)",
     "sb3_sac": "SB3 SAC + HerReplayBuffer (rl-zoo FetchReach settings)",
 }
@@ -129,11 +133,19 @@ def first_reach(history: list[dict], mark: float) -> dict | None:
 
 
 def push(
-    seed: int, minutes: float, out: Path, task: str = "fetch_push", goals: int = 100, overrides=()
+    seed: int,
+    minutes: float,
+    out: Path,
+    task: str = "fetch_push",
+    goals: int = 100,
+    overrides=(),
+    clock: str = "wall",
 ) -> dict:
-    """``experiment=fetch_push`` (plus ``overrides``) on ``task`` for a wall-time budget, stopped at
-    eval success >= 0.95: the success curve, the env steps and training minutes at which the
-    20-goal evaluation first reached 0.5 / 0.8 / 0.9, and the stopped policy on ``goals`` unseen goals."""
+    """``experiment=fetch_push`` (plus ``overrides``) on ``task`` for a budget of ``minutes`` of wall
+    time (``clock="wall"``: ``train.time_limit_s``, evaluations included) or of training
+    (``"training"``: ``train.train_time_limit_s``), stopped at eval success >= 0.95: the success curve,
+    the env steps and training minutes at which the evaluation first reached 0.5 / 0.8 / 0.9, and the
+    stopped policy on ``goals`` unseen goals."""
     import torch
 
     from rltorch.envs.fetch import fetch_env_id
@@ -145,7 +157,7 @@ def push(
             "experiment=fetch_push",
             f"env={task}",
             f"seed={seed}",
-            f"train.time_limit_s={minutes * 60}",
+            f"train.{'train_time_limit_s' if clock == 'training' else 'time_limit_s'}={minutes * 60}",
             f"train.stop_success_rate={THRESHOLD}",
             "logger.progress=false",
             *overrides,
@@ -256,7 +268,11 @@ def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
     _, parts = load_run(out)
     act = rltorch_actor(parts)
     judged = judge(act)
-    heads = [p for name, p in parts.algorithm.loss.named_parameters() if name.endswith("theta")]
+    heads = [
+        p
+        for name, p in parts.algorithm.loss.named_parameters()
+        if name.endswith("theta") and "actor" not in name.split(".")[0]
+    ]
     startup = finished - PROCESS_START - summary["wall_time_s"]
     hit = next((h for h in summary["eval_history"] if h["success_rate"] >= THRESHOLD), None)
     return {
@@ -698,7 +714,13 @@ def main() -> None:
         help="time FetchPush's update in fp32 and bf16 (train.precision) instead",
     )
     parser.add_argument("--push", action="store_true", help="FetchPush-v4 for --minutes per seed instead")
-    parser.add_argument("--minutes", type=float, default=60.0, help="--push: wall-time budget per seed")
+    parser.add_argument("--minutes", type=float, default=60.0, help="--push: budget per seed (see --clock)")
+    parser.add_argument(
+        "--clock",
+        choices=["wall", "training"],
+        default="wall",
+        help="--push: --minutes of wall time (evaluations included) or of training alone",
+    )
     parser.add_argument(
         "--task",
         default="fetch_push",
@@ -766,6 +788,7 @@ def main() -> None:
                 args.task,
                 args.goals,
                 args.override,
+                args.clock,
             )
             for seed in args.seeds
         ]

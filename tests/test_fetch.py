@@ -178,6 +178,32 @@ def test_her_samples_from_the_newest_episodes_after_the_buffer_wraps():
     env.close()
 
 
+def test_her_relabelling_reads_only_the_achieved_goals_and_samples_what_torchrl_samples(filled):
+    """The buffer's ``_sample`` gathers one key of the goal rows (TorchRL's gathers them whole) and
+    otherwise is TorchRL's: from the same generator state both give the same minibatch."""
+    from torchrl.data import HERReplayBuffer
+
+    _, _, algorithm = filled
+    buffer = algorithm.replay_buffer
+    for strategy in ("future", "final", "episode", "random"):
+        buffer.strategy = type(buffer.strategy)(strategy)
+        torch.manual_seed(11)
+        ours, _ = buffer._sample(512)
+        torch.manual_seed(11)
+        theirs, _ = HERReplayBuffer._sample(buffer, 512)
+        assert (ours == theirs).all(), strategy
+    buffer.strategy = type(buffer.strategy)("future")
+    gathered = []
+    storage = buffer.storage
+    original_get = storage.get
+    storage.get = lambda index, *a, **k: gathered.append(len(index)) or original_get(index, *a, **k)
+    try:
+        buffer._sample(512)
+    finally:
+        del storage.get
+    assert gathered == [512]  # the minibatch itself; the 409 goal rows read one key
+
+
 def test_her_ratio_is_configurable():
     torch.manual_seed(0)
     _, env, algorithm = her_algorithm(["algo.her.ratio=0.25"])

@@ -94,6 +94,34 @@ def test_default_pendulum_learns_well_above_random(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("clock", ["time_limit_s", "train_time_limit_s"])
+def test_a_time_limit_stops_the_run_on_its_own_clock(tmp_path, clock):
+    """``train.time_limit_s`` bounds the wall time, evaluations included; ``train.train_time_limit_s``
+    the training time alone (wall less evaluations), so evaluating after every batch stretches the
+    wall time of the second but not where it stops training."""
+    limit = 1.5
+    cfg = compose_config(
+        [
+            "experiment=smoke",
+            "logger=quiet",
+            "train.total_steps=10000000",
+            "eval.every=64",
+            "eval.episodes=32",
+            "checkpoint.every=0",
+            f"train.{clock}={limit}",
+        ]
+    )
+    summary = train(cfg, tmp_path / "run")
+    assert summary["env_steps"] < 10_000_000 and summary["eval_wall_time_s"] > 0.2
+    spent = summary["wall_time_s"] if clock == "time_limit_s" else summary["train_wall_time_s"]
+    assert limit <= spent < limit + 0.5
+    if clock == "time_limit_s":
+        assert summary["train_wall_time_s"] < limit
+    else:
+        assert summary["wall_time_s"] > limit + 0.2
+
+
+@pytest.mark.slow
 def test_summary_and_run_directory(tmp_path):
     cfg = compose_config(["experiment=smoke", "logger.progress=false"])
     summary = train(cfg, tmp_path / "run")

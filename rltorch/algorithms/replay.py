@@ -13,13 +13,18 @@ from rltorch.errors import ConfigError, check_choice
 
 
 class HindsightReplayBuffer(HERReplayBuffer):
-    """TorchRL's ``HERReplayBuffer`` with an episode-cache key that survives a full storage.
+    """TorchRL's ``HERReplayBuffer`` with an episode-cache key that survives a full storage, and a
+    relabelling that reads only the achieved goals it needs.
 
     TorchRL 0.14 keys its cache of episode ends on (length, last write cursor, full) and compares
     keys with ``!=``; once the length stops changing (the buffer is full) the comparison reaches
     the cursor, an index tensor, and raises "Boolean value of Tensor ... is ambiguous" at the first
     sample after the second write past capacity (a FetchPush run at 1M env steps). The cursor is
     compared as a tuple of indices here.
+
+    Its ``_sample`` gathers every stored key of the rows the relabelled goals come from, then reads
+    one of them; here only ``achieved_goal_key`` is gathered (same random draws, same minibatch:
+    ``test_her_relabelling_reads_only_the_achieved_goals_and_samples_what_torchrl_samples``).
     """
 
     def _storage_cache_key(self, storage) -> tuple:
@@ -27,6 +32,35 @@ class HindsightReplayBuffer(HERReplayBuffer):
         if isinstance(cursor, torch.Tensor):
             cursor = tuple(cursor.reshape(-1).tolist())
         return length, cursor, full
+
+    def _achieved_goals(self, index: torch.Tensor) -> torch.Tensor:
+        stored = getattr(self._storage, "_storage", None)
+        if isinstance(stored, TensorDictBase):
+            return stored.get(self.achieved_goal_key)[index]
+        return self._storage.get(index).get(self.achieved_goal_key)
+
+    def _sample(self, batch_size: int):
+        """HER's ``future`` / ``final`` / ``episode`` / ``random`` relabelling of TorchRL 0.14 (the
+        first ``her_ratio`` share of the minibatch gets achieved goals of its own episode)."""
+        self._validate_storage_keys()
+        data, info = ReplayBuffer._sample(self, batch_size)
+        episode_ends = self._get_episode_ends(self._storage)
+        index = info["index"]
+        index = torch.as_tensor(index[0] if isinstance(index, tuple) else index)
+        relabelled = int(index.shape[0] * self.her_ratio)
+        if len(episode_ends) == 0 or relabelled == 0:
+            return data, info
+        rows = index[:relabelled]
+        starts, ends = self._get_episode_range(rows, episode_ends)
+        goals = self._achieved_goals(self._sample_goal_indices(rows, starts, ends, len(self._storage)))
+        head = data[:relabelled]
+        with data.unlock_():
+            head.set_(self.goal_key, goals)
+            next_goal_key = self._next_key(self.goal_key)
+            if head.get(next_goal_key, None) is not None:
+                head.set_(next_goal_key, goals)
+            head.set_(self.reward_key, self.reward_fn(head))
+        return data, info
 
 
 def build_replay_buffer(

@@ -286,6 +286,9 @@ class TrainConfig:
     time_limit_s: float | None = setting(
         None, POSITIVE
     )  # stop once the run's wall time (all segments) reaches this; null: none
+    train_time_limit_s: float | None = setting(
+        None, POSITIVE
+    )  # stop once the run's training time (wall time less evaluations, all segments) reaches this; null: none
     num_threads: int = setting(
         1, AT_LEAST_1
     )  # torch intra-op threads (small nets on a shared CPU: 1 is fastest)

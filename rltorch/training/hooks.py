@@ -236,17 +236,22 @@ class Progress(Hook):
 
 
 class TimeLimit(Hook):
-    """``train.time_limit_s``: stop once the run's wall time (all segments) reaches it."""
+    """``train.time_limit_s``: stop once the run's wall time (all segments) reaches it; with
+    ``training_only`` (``train.train_time_limit_s``) its training time, the wall time less the
+    evaluations' (what ``train_wall_time_s`` reports)."""
 
     point = "post_steps_log"
 
-    def __init__(self, limit_s: float):
+    def __init__(self, limit_s: float, training_only: bool = False):
         super().__init__()
         self.limit_s = float(limit_s)
+        self.training_only = training_only
+        self.key = "train.train_time_limit_s" if training_only else "train.time_limit_s"
 
     def __call__(self, trainer, step: int, previous: int) -> None:
-        if trainer.wall_time() >= self.limit_s:
-            trainer.logger.note(f"time limit train.time_limit_s={self.limit_s:g} reached at env step {step}")
+        spent = trainer.wall_time() - (trainer.eval_time() if self.training_only else 0.0)
+        if spent >= self.limit_s:
+            trainer.logger.note(f"time limit {self.key}={self.limit_s:g} reached at env step {step}")
             trainer.stopped = True
 
 
@@ -269,6 +274,8 @@ def default_hooks(cfg) -> list[Hook]:
     ]
     if cfg.train.get("time_limit_s") is not None:
         hooks.append(TimeLimit(cfg.train.time_limit_s))
+    if cfg.train.get("train_time_limit_s") is not None:
+        hooks.append(TimeLimit(cfg.train.train_time_limit_s, training_only=True))
     if cfg.eval.get("keep_best"):
         hooks.append(KeepBest())
     hooks.append(Checkpoint(cfg.checkpoint.every))
