@@ -554,7 +554,7 @@ def time_update(cfg, precision: str = "fp32", repeats: int = 200) -> tuple[float
 
 
 def update_precision() -> None:
-    """FetchPush's update (batch 512, 3 x 256) in float32 and under ``train.precision=bf16``, side by side."""
+    """FetchPush's update (experiment=fetch_push: batch 512, 2 x 256) in float32 and under ``train.precision=bf16``, side by side."""
     import torch
 
     from rltorch.algorithms.base import has_native_bf16
