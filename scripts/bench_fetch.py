@@ -26,7 +26,8 @@ final policy's success on ``--goals`` (100) unseen goals; ``--judge RUN_DIR ... 
 judges trained Fetch runs on N unseen goals (reset seeds 50,000 on); ``--push-peers [rltorch sb3_sac
 sb3_tqc] --minutes M --goals N`` trains FetchPush-v4 for M training minutes per run with each peer
 (rl-zoo's FetchPush settings for SB3 SAC and sb3-contrib TQC, both with HER) and prints success
-against minutes and the judged success on N unseen goals. ``--throughput`` prints env steps/s (raw gymnasium, the TorchRL env in one process and in
+against minutes and the judged success on N unseen goals. ``--her-sampling`` times a HER sample at
+300,000 stored transitions in TorchRL's buffer and the project's. ``--throughput`` prints env steps/s (raw gymnasium, the TorchRL env in one process and in
 worker processes, through the training collector) and updates/s at batch 256.
 """
 
@@ -553,8 +554,9 @@ def time_update(cfg, precision: str = "fp32", repeats: int = 200) -> tuple[float
     return sample, update
 
 
-def update_precision() -> None:
-    """FetchPush's update (experiment=fetch_push: batch 512, 2 x 256) in float32 and under ``train.precision=bf16``, side by side."""
+def update_precision(pairs: int = 3) -> None:
+    """FetchPush's update (experiment=fetch_push: batch 512, 2 x 256) in float32 and under
+    ``train.precision=bf16``, in ``pairs`` alternating pairs (a shared machine's speed drifts)."""
     import torch
 
     from rltorch.algorithms.base import has_native_bf16
@@ -564,12 +566,73 @@ def update_precision() -> None:
     cfg = compose_config(["experiment=fetch_push", "logger=quiet"])
     native = has_native_bf16("cpu")
     print(f"CPU: {torch.backends.cpu.get_cpu_capability()}, bfloat16 matrix units: {native}; one thread\n")
-    print("| train.precision | ms per update | x float32's speed |\n|---|---:|---:|")
-    full = time_update(cfg, "fp32", repeats=100)[1]
-    mixed = time_update(cfg, "bf16", repeats=100 if native else 5)[1]
-    print(f"| fp32 | {full * 1e3:.2f} | 1.00 |")
     label = "bf16" if native else "bf16 (emulated: training refuses it on this CPU)"
-    print(f"| {label} | {mixed * 1e3:.2f} | {full / mixed:.2f} |")
+    print(f"| pair | fp32 ms per update | {label} ms per update | x float32's speed |\n|---:|---:|---:|---:|")
+    for pair in range(1, pairs + 1):
+        full = time_update(cfg, "fp32", repeats=150)[1]
+        mixed = time_update(cfg, "bf16", repeats=150 if native else 5)[1]
+        print(f"| {pair} | {full * 1e3:.2f} | {mixed * 1e3:.2f} | {full / mixed:.2f} |", flush=True)
+
+
+def her_sampling(stored: int = 300_000, pairs: int = 2, repeats: int = 300) -> None:
+    """A HER sample + relabel of 512 from ``stored`` Push-shaped transitions (written 20,000 at a
+    time, then one 200-transition batch, as training writes), TorchRL's ``HERReplayBuffer`` against
+    the project's ``HindsightReplayBuffer`` in alternating pairs, one thread."""
+    import torch
+    from tensordict import TensorDict
+    from torchrl.data import HERReplayBuffer, LazyTensorStorage
+
+    from rltorch.algorithms.replay import HindsightReplayBuffer
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    done = torch.zeros(stored, 1, dtype=torch.bool)
+    done[49::50] = True
+    flag = torch.zeros(stored, 1, dtype=torch.bool)
+
+    def step_keys() -> dict:
+        return {
+            "observation": torch.randn(stored, 25),
+            "achieved_goal": torch.randn(stored, 3),
+            "desired_goal": torch.randn(stored, 3),
+        }
+
+    data = TensorDict(
+        {
+            **step_keys(),
+            "action": torch.randn(stored, 4),
+            "next": {**step_keys(), "reward": torch.zeros(stored, 1), "done": done, "terminated": flag},
+        },
+        batch_size=[stored],
+    )
+
+    def reward(batch):
+        distance = (batch.get(("next", "achieved_goal")) - batch.get("desired_goal")).norm(
+            dim=-1, keepdim=True
+        )
+        return -(distance > 0.05).float()
+
+    print(f"| pair | buffer | ms per sample of 512 at {stored:,} transitions |\n|---:|---|---:|")
+    for pair in range(1, pairs + 1):
+        for buffer_class in (HERReplayBuffer, HindsightReplayBuffer):
+            buffer = buffer_class(
+                reward,
+                her_ratio=0.8,
+                strategy="future",
+                goal_key="desired_goal",
+                achieved_goal_key=("next", "achieved_goal"),
+                storage=LazyTensorStorage(1_000_000),
+                batch_size=512,
+            )
+            for start in range(0, stored, 20_000):
+                buffer.extend(data[start : start + 20_000])
+            buffer.extend(data[:200])
+            buffer.sample()
+            began = time.perf_counter()
+            for _ in range(repeats):
+                buffer.sample()
+            elapsed = (time.perf_counter() - began) / repeats
+            print(f"| {pair} | {buffer_class.__name__} | {elapsed * 1e3:.2f} |", flush=True)
 
 
 def throughput() -> None:
@@ -709,6 +772,11 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=0, help="per-learner cap (0: the learner's default)")
     parser.add_argument("--throughput", action="store_true", help="print the throughput table instead")
     parser.add_argument(
+        "--her-sampling",
+        action="store_true",
+        help="time a HER sample of 512 at 300k transitions, TorchRL's buffer against the project's, instead",
+    )
+    parser.add_argument(
         "--update-precision",
         action="store_true",
         help="time FetchPush's update in fp32 and bf16 (train.precision) instead",
@@ -772,6 +840,9 @@ def main() -> None:
         return
     if args.update_precision:
         update_precision()
+        return
+    if args.her_sampling:
+        her_sampling()
         return
     if args.push_peers is not None:
         push_peers(args.push_peers or list(PUSH_PEERS), args.seeds, args.minutes, args.goals)
