@@ -168,6 +168,7 @@ def push(
     _, parts = load_run(out)
     env_id = fetch_env_id(task)
     judged = judge(rltorch_actor(parts), env_id, range(50_000, 50_000 + goals))
+    parts.close()
     print(f"\n{env_id} seed {seed}, collector.backend={cfg.collector.backend}, run directory {out}")
     print(
         f"| env steps | minutes (training) | eval success ({cfg.eval.episodes} fixed goals) | eval return |\n"
@@ -232,6 +233,7 @@ def judge_runs(run_dirs: list[Path], goals: int, best: bool) -> None:
         cfg, parts = load_run(run_dir, best=best)
         env_id = fetch_env_id(cfg.env.name)
         rate = judge(rltorch_actor(parts), env_id, range(50_000, 50_000 + goals))
+        parts.close()
         print(
             f"| {run_dir} | {'best.pt' if best else 'newest checkpoint'} | {env_id} | {rate:.3f} |",
             flush=True,
@@ -269,6 +271,7 @@ def worker_rltorch(learner: str, seed: int, max_steps: int, out: Path) -> dict:
     _, parts = load_run(out)
     act = rltorch_actor(parts)
     judged = judge(act)
+    parts.close()
     heads = [
         p
         for name, p in parts.algorithm.loss.named_parameters()
@@ -392,6 +395,7 @@ def push_peer_rltorch(seed: int, minutes: float, out: Path) -> dict:
     )
     summary = train(cfg, out)
     _, parts = load_run(out)
+    parts.close()
     curve = [
         (h["env_steps"], h["train_wall_time_s"] / 60, h["success_rate"]) for h in summary["eval_history"]
     ]

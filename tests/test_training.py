@@ -891,3 +891,13 @@ def test_judge_scores_the_policy_on_starts_its_stopping_rule_never_saw(tmp_path)
     assert judged["return_mean"] != pytest.approx(summary["eval"]["return_mean"], abs=1e-6)  # other starts
     with pytest.raises(ConfigError, match="eval.seed"):
         judge_run(tmp_path / "run", seed=int(cfg.eval.seed))
+
+
+def test_parts_close_both_envs_once():
+    from rltorch.training.parts import build_parts
+
+    parts = build_parts(compose_config(["experiment=smoke", "logger=quiet"]), env_seed=0)
+    parts.env.reset()
+    parts.close()
+    assert parts.env.is_closed and parts.eval_env.is_closed
+    parts.close()

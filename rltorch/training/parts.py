@@ -21,6 +21,12 @@ class Parts:
     algorithm: Algorithm
     env_seed: int = 0
 
+    def close(self) -> None:
+        """Close both envs (their worker processes and renderers: a MuJoCo renderer left to the
+        interpreter's exit can outlive its EGL display); closing twice is a no-op."""
+        for env in (self.env, self.eval_env):
+            env.close(raise_if_closed=False)
+
 
 def build_parts(cfg, *, env_seed: int) -> Parts:
     device = cfg.train.device
