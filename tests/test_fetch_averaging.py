@@ -33,12 +33,12 @@ def head_max(algorithm) -> float:
     return max(float(p.detach().abs().max()) for p in head_parameters(algorithm))
 
 
-@pytest.fixture(scope="module")
-def fetch_batches():
-    """HER minibatches (relabelled goals and rewards) from 400 env steps of the preset's own acting."""
+def her_minibatches(preset: list[str], *, env_seed: int, discrete: bool):
+    """(info, storage, 40 HER minibatches of 64) from 400 env steps of ``preset``'s own acting:
+    relabelled goals and rewards as training samples them."""
     torch.manual_seed(0)
-    cfg = compose_config([*PRESET, *SMALL, "algo.batch_size=64"])
-    env = build_env(cfg.env, seed=3, discrete=True)
+    cfg = compose_config([*preset, *SMALL, "algo.batch_size=64"])
+    env = build_env(cfg.env, seed=env_seed, discrete=discrete)
     info = env_info(cfg.env, env)
     algorithm = build_algorithm(cfg, info)
     collector = Collector(
@@ -49,8 +49,13 @@ def fetch_batches():
     collector.shutdown()
     env.close()
     batches = [algorithm.replay_buffer.sample() for _ in range(40)]
-    stored = algorithm.replay_buffer.storage[:]
-    yield info, stored, batches
+    return info, algorithm.replay_buffer.storage[:], batches
+
+
+@pytest.fixture(scope="module")
+def fetch_batches():
+    """The Q-learner preset's HER minibatches (81-action grid)."""
+    return her_minibatches(PRESET, env_seed=3, discrete=True)
 
 
 def test_relabelled_fetch_rewards_are_the_bound_s_r_max(fetch_batches):
@@ -121,21 +126,8 @@ AC_PRESET = ["logger=quiet", "experiment=fetch_reach_ddpg_averaging"]
 
 @pytest.fixture(scope="module")
 def fetch_ac_batches():
-    """HER minibatches from 400 env steps of the replay actor-critic preset's own Gaussian acting."""
-    torch.manual_seed(0)
-    cfg = compose_config([*AC_PRESET, *SMALL, "algo.batch_size=64"])
-    env = build_env(cfg.env, seed=4, discrete=False)
-    info = env_info(cfg.env, env)
-    algorithm = build_algorithm(cfg, info)
-    collector = Collector(
-        env, algorithm.acting_policy, frames_per_batch=algorithm.frames_per_batch, total_frames=400
-    )
-    for batch in collector:
-        algorithm.replay_buffer.extend(algorithm.transitions(batch))
-    collector.shutdown()
-    env.close()
-    batches = [algorithm.replay_buffer.sample() for _ in range(40)]
-    yield info, algorithm.replay_buffer.storage[:], batches
+    """The replay actor-critic preset's HER minibatches (its own Gaussian acting)."""
+    return her_minibatches(AC_PRESET, env_seed=4, discrete=False)
 
 
 def critic_heads(algorithm) -> list[torch.Tensor]:

@@ -106,22 +106,21 @@ def head_trunk_optimizer(
     head_lr: float | None,
     *,
     kernels: str = "foreach",
-    key: str = "algo",
 ):
-    """``name`` at ``lr`` for all parameters, or, with ``{key}.head_optimizer`` / ``{key}.head_lr`` set,
+    """``name`` at ``lr`` for all parameters, or, with ``algo.head_optimizer`` / ``algo.head_lr`` set,
     a :class:`HeadTrunkOptimizer`: the head theta (every parameter outside a ``features`` module) at
     ``head_name`` / ``head_lr`` (null: ``name`` / ``lr``), the trunk (``features``) at ``name`` / ``lr``."""
     named_parameters = list(named_parameters)
     if head_name is None and head_lr is None:
         return make_optimizer(name, (p for _, p in named_parameters), lr, kernels=kernels)
     head_name = name if head_name is None else head_name
-    check_choice(head_name, f"{key}.head_optimizer", OPTIMIZERS)
-    head_lr = lr if head_lr is None else check_positive(head_lr, f"{key}.head_lr")
+    check_choice(head_name, "algo.head_optimizer", OPTIMIZERS)
+    head_lr = lr if head_lr is None else check_positive(head_lr, "algo.head_lr")
     head, trunk = [], []
     for parameter_name, parameter in named_parameters:
         (trunk if "features" in parameter_name.split(".") else head).append(parameter)
     return HeadTrunkOptimizer(
-        make_optimizer(head_name, head, head_lr, f"{key}.head_optimizer", kernels),
+        make_optimizer(head_name, head, head_lr, "algo.head_optimizer", kernels),
         make_optimizer(name, trunk, lr, kernels=kernels) if trunk else None,
     )
 
